@@ -1,0 +1,380 @@
+//! The fixed-layout samples that teleimp's processes exchange over iceoryx2, the service
+//! names and quality-of-service settings they are created with, and the one clock they all
+//! stamp with.
+//!
+//! Every sample is `#[repr(C)]`, `ZeroCopySend` with an explicit type name and
+//! `bytemuck::Pod` (which proves there is no padding), and holds only 8-byte scalars and
+//! fixed arrays of them, so that its bytes are also its ROS 2 CDR encoding (see
+//! RECORDING.md of the design). Matrices are row-major.
+//!
+//! This crate is not for logic: no IPC ports, no algorithms, no process code. It is the
+//! contract between processes, and changing a layout here changes the wire format.
+
+use bytemuck::{Pod, Zeroable};
+use iceoryx2::prelude::ZeroCopySend;
+
+pub mod clock;
+pub mod limits;
+pub mod services;
+
+pub use clock::monotonic_ns;
+
+/// Number of robot joints (KUKA LWR 4+).
+pub const N_JOINTS: usize = 7;
+/// Number of EMG channels.
+pub const N_EMG: usize = 8;
+
+/// The header every sample starts with.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::Header")]
+pub struct Header {
+    /// Per publisher, +1 each sample, starting at 0.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC ns when the data was acquired or computed.
+    pub stamp_ns: u64,
+    /// stamp_ns of the measurement this sample was ultimately computed from.
+    pub origin_ns: u64,
+}
+
+/// Access to the common header, implemented by every sample type.
+pub trait Sample: Pod + ZeroCopySend + core::fmt::Debug {
+    fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! samples {
+    ($($t:ident),* $(,)?) => {
+        $(impl Sample for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        })*
+    };
+}
+
+/// Raw EMG of the 8 channels, one sample of the 2 kHz stream (volts at the electrode).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::EmgSample")]
+pub struct EmgSample {
+    pub header: Header,
+    pub raw: [f64; N_EMG],
+}
+
+/// Force/torque at the sensor, sensor frame, N and Nm.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::Wrench")]
+pub struct Wrench {
+    pub header: Header,
+    pub force: [f64; 3],
+    pub torque: [f64; 3],
+}
+
+/// Bits of [`MocapFrame::valid_mask`].
+pub mod mocap_valid {
+    pub const WRIST: u64 = 1;
+    pub const ELBOW: u64 = 2;
+    pub const SHOULDER: u64 = 4;
+}
+
+/// One motion-capture frame of the operator's arm, mocap world frame, metres.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::MocapFrame")]
+pub struct MocapFrame {
+    pub header: Header,
+    /// Homogeneous 4x4 wrist pose, row-major.
+    pub wrist_pose: [f64; 16],
+    pub elbow: [f64; 3],
+    pub shoulder: [f64; 3],
+    /// Which markers were seen in this frame, bits of [`mocap_valid`].
+    pub valid_mask: u64,
+}
+
+/// The operator's estimated endpoint stiffness.
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::StiffnessEstimate")]
+pub struct StiffnessEstimate {
+    pub header: Header,
+    /// Normalised muscle activations P (eq. 1).
+    pub activation: [f64; N_EMG],
+    /// Principal translational stiffnesses sigma (eq. 1-2), N/m.
+    pub sigma: [f64; 3],
+    /// 6x6 endpoint stiffness K_h, row-major.
+    pub k_h: [f64; 36],
+    /// Time derivative of K_h, row-major, per second.
+    pub k_h_dot: [f64; 36],
+    /// Identifies the estimator instance that produced the sample (hot-swap).
+    pub instance: u64,
+}
+
+impl Default for StiffnessEstimate {
+    fn default() -> Self {
+        Zeroable::zeroed()
+    }
+}
+
+/// FRI interface states (intf.state).
+pub mod fri_state {
+    pub const OFF: u64 = 0;
+    pub const MONITOR: u64 = 1;
+    pub const COMMAND: u64 = 2;
+}
+
+/// FRI robot control modes (robot.control).
+pub mod control_mode {
+    pub const OTHER: u64 = 0;
+    pub const POSITION: u64 = 1;
+    pub const CART_IMP: u64 = 2;
+    pub const JNT_IMP: u64 = 3;
+}
+
+/// The robot as measured, one per FRI measurement, published by fri-bridge.
+///
+/// The Cartesian quantities are converted from FRI's conventions to teleimp's: wrench and
+/// Jacobian rows are ordered (x, y, z, rx, ry, rz), poses are 4x4.
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::RobotState")]
+pub struct RobotState {
+    pub header: Header,
+    /// sendSeqCount of the measurement datagram.
+    pub fri_seq: u64,
+    /// [`fri_state`].
+    pub fri_state: u64,
+    /// FRI quality: 0 UNACCEPTABLE, 1 BAD, 2 OK, 3 PERFECT.
+    pub fri_quality: u64,
+    /// [`control_mode`].
+    pub control_mode: u64,
+    /// Drive power bitfield.
+    pub power: u64,
+    /// The robot's timestamp, s.
+    pub fri_time: f64,
+    /// Measured joint positions, rad.
+    pub q: [f64; N_JOINTS],
+    /// Commanded joint positions as the robot reports them (cmdJntPos + FRI offset).
+    pub q_cmd: [f64; N_JOINTS],
+    /// Measured joint torques, Nm.
+    pub tau: [f64; N_JOINTS],
+    /// Estimated external joint torques, Nm.
+    pub tau_ext: [f64; N_JOINTS],
+    /// Estimated external wrench at the TCP (fx fy fz tx ty tz).
+    pub ext_wrench: [f64; 6],
+    /// Measured flange pose, 4x4 row-major.
+    pub pose: [f64; 16],
+    /// 6x7 geometric Jacobian, rows vx vy vz wx wy wz.
+    pub jacobian: [f64; 6 * N_JOINTS],
+    /// 7x7 joint-space mass matrix.
+    pub mass_matrix: [f64; N_JOINTS * N_JOINTS],
+    /// Gravity torque, Nm.
+    pub gravity: [f64; N_JOINTS],
+    /// The robot's statistics: answer rate, latency, jitter, miss rate.
+    pub fri_stats: [f64; 4],
+    /// The robot's miss counter.
+    pub fri_miss_counter: u64,
+}
+
+impl Default for RobotState {
+    fn default() -> Self {
+        Zeroable::zeroed()
+    }
+}
+
+/// A solver's candidate next joint command for one tick.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::JointTarget")]
+pub struct JointTarget {
+    /// origin_ns is the RobotState's stamp this target was computed for.
+    pub header: Header,
+    pub q: [f64; N_JOINTS],
+    pub qdot: [f64; N_JOINTS],
+    /// The solver's cost (C_g for min-effort, eq. 3).
+    pub cost: f64,
+    /// Time the solver spent on this step, ns.
+    pub compute_ns: u64,
+    /// Common-mode stiffness k_cms (CMS-CDS only, else 0).
+    pub k_cms: f64,
+    /// Joint stiffness K_c = k_cms K_s, Nm/rad (CMS-CDS only, else 0).
+    pub joint_stiffness: [f64; N_JOINTS],
+    /// Stiffness error norm |e_s| (CMS-CDS only, else 0).
+    pub stiffness_error: f64,
+}
+
+/// The command as sent to the robot.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::JointCommand")]
+pub struct JointCommand {
+    pub header: Header,
+    /// reflSeqCount of the answer (= the measurement's sendSeqCount).
+    pub fri_seq: u64,
+    /// FRI cmdFlags.
+    pub flags: u64,
+    /// [`control_mode`] the command is meant for.
+    pub mode: u64,
+    pub q: [f64; N_JOINTS],
+    pub stiffness: [f64; N_JOINTS],
+    pub damping: [f64; N_JOINTS],
+    pub add_torque: [f64; N_JOINTS],
+    /// Soft-switch blend factor (eq. 17).
+    pub xi: f64,
+    /// Bits of [`command_flags`]: what the safety check changed.
+    pub safety: u64,
+}
+
+/// Bits of [`JointCommand::safety`] and [`LoopTrace::flags`].
+pub mod command_flags {
+    /// A non-finite value was replaced by the last command.
+    pub const NON_FINITE: u64 = 1;
+    /// A position was clamped to the joint limits.
+    pub const POSITION_CLAMPED: u64 = 2;
+    /// A step was limited to the joint velocity limits.
+    pub const VELOCITY_CLAMPED: u64 = 4;
+    /// The min-effort solver missed this tick's deadline.
+    pub const MISSED_MIN_EFFORT: u64 = 8;
+    /// The CMS-CDS solver missed this tick's deadline.
+    pub const MISSED_CMS_CDS: u64 = 16;
+    /// The robot was in monitor mode: the command mirrors it.
+    pub const MIRRORED: u64 = 32;
+}
+
+/// Per-tick timestamps of the robot loop, published by fri-bridge.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::LoopTrace")]
+pub struct LoopTrace {
+    /// origin_ns = receive time of the measurement.
+    pub header: Header,
+    pub fri_seq: u64,
+    /// Measurement datagram returned from recv.
+    pub recv_ns: u64,
+    /// robot/state published.
+    pub state_published_ns: u64,
+    /// Solver targets available, or the deadline budget ran out.
+    pub targets_ns: u64,
+    /// Answer datagram handed to the kernel.
+    pub sent_ns: u64,
+    /// sent_ns - recv_ns.
+    pub latency_ns: u64,
+    /// Bits of [`command_flags`].
+    pub flags: u64,
+    /// Total deadline misses of the bridge so far (any solver).
+    pub deadline_misses: u64,
+}
+
+/// Process states in [`Heartbeat::state`].
+pub mod process_state {
+    pub const STARTING: u64 = 0;
+    pub const RUNNING: u64 = 1;
+    pub const STOPPING: u64 = 2;
+    pub const STANDBY: u64 = 3;
+
+    pub fn name(state: u64) -> &'static str {
+        match state {
+            STARTING => "starting",
+            RUNNING => "running",
+            STOPPING => "stopping",
+            STANDBY => "standby",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Meaning of [`Heartbeat::counters`] for robot-sim.
+pub mod robot_sim_counters {
+    pub const MEASUREMENTS: usize = 0;
+    pub const ANSWERS_OK: usize = 1;
+    pub const LATE: usize = 2;
+    pub const MISSING: usize = 3;
+    pub const BAD_ANSWERS: usize = 4;
+    pub const FRI_STATE: usize = 5;
+    pub const FRI_QUALITY: usize = 6;
+    pub const LIMIT_STOPS: usize = 7;
+}
+
+/// Meaning of [`Heartbeat::counters`] for fri-bridge.
+pub mod fri_bridge_counters {
+    pub const ANSWERED: usize = 0;
+    pub const BAD_DATAGRAMS: usize = 1;
+    pub const DEADLINE_MISSES: usize = 2;
+    pub const SAFETY_INTERVENTIONS: usize = 3;
+    pub const FRI_STATE: usize = 4;
+    pub const SEND_ERRORS: usize = 5;
+}
+
+/// Sent at 10 Hz by every process on `system/heartbeat`.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::Heartbeat")]
+pub struct Heartbeat {
+    pub header: Header,
+    /// Process name, UTF-8, zero padded (see [`Heartbeat::name`]).
+    pub name: [u64; 4],
+    pub pid: u64,
+    /// [`process_state`].
+    pub state: u64,
+    /// Instance id (distinguishes two instances of the same process).
+    pub instance: u64,
+    /// Time since the process started, ns.
+    pub uptime_ns: u64,
+    /// Main-loop iterations so far.
+    pub ticks: u64,
+    /// Main-loop rate over the last heartbeat period, Hz.
+    pub rate_hz: f64,
+    /// Process-specific counters (see the `*_counters` modules).
+    pub counters: [u64; 8],
+}
+
+impl Heartbeat {
+    /// Name length limit in bytes.
+    pub const NAME_LEN: usize = 32;
+
+    /// Stores `name`, cut at [`Self::NAME_LEN`] bytes on a character boundary.
+    pub fn set_name(&mut self, name: &str) {
+        let mut end = name.len().min(Self::NAME_LEN);
+        while !name.is_char_boundary(end) {
+            end -= 1;
+        }
+        let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut self.name);
+        bytes.fill(0);
+        bytes[..end].copy_from_slice(&name.as_bytes()[..end]);
+    }
+
+    /// The stored name; invalid UTF-8 (from a foreign publisher) is replaced.
+    pub fn name(&self) -> String {
+        let bytes: &[u8] = bytemuck::cast_slice(&self.name);
+        let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+        String::from_utf8_lossy(&bytes[..end]).into_owned()
+    }
+}
+
+samples!(
+    EmgSample,
+    Wrench,
+    MocapFrame,
+    StiffnessEstimate,
+    RobotState,
+    JointTarget,
+    JointCommand,
+    LoopTrace,
+    Heartbeat,
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heartbeat_name_round_trips_and_truncates() {
+        let mut h = Heartbeat::default();
+        h.set_name("fri-bridge");
+        assert_eq!(h.name(), "fri-bridge");
+        h.set_name(&"x".repeat(40));
+        assert_eq!(h.name().len(), 32);
+        h.set_name("ä".repeat(20).as_str());
+        assert_eq!(h.name(), "ä".repeat(16));
+    }
+}

@@ -1,0 +1,134 @@
+//! Every service of the graph: its name, sample rate and the quality of service it is
+//! created with.
+//!
+//! iceoryx2 fixes a service's QoS when the first process creates it and refuses later
+//! openers that ask for more, so all processes take these settings from here and only here.
+
+/// Name and QoS of one pub/sub service (its event service has the same name).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSpec {
+    /// Name without the graph prefix, e.g. "robot/state".
+    pub name: &'static str,
+    /// Nominal rate in Hz (informational; used by tools for rate checks).
+    pub rate_hz: u32,
+    /// Samples a new subscriber receives from the past (on the publisher's next send).
+    pub history: usize,
+    /// Depth of each subscriber's queue: one second of data, so a slow reader such as the
+    /// recorder loses nothing while it closes a chunk.
+    pub buffer: usize,
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub max_nodes: usize,
+}
+
+const fn spec(
+    name: &'static str,
+    rate_hz: u32,
+    history: usize,
+    max_publishers: usize,
+) -> ServiceSpec {
+    ServiceSpec {
+        name,
+        rate_hz,
+        history,
+        buffer: if rate_hz as usize > history {
+            rate_hz as usize
+        } else {
+            history
+        },
+        max_publishers,
+        max_subscribers: 16,
+        max_nodes: 32,
+    }
+}
+
+/// Raw EMG at 2 kHz. One second of history lets a fresh estimator warm its filters.
+pub const EMG: ServiceSpec = spec("sensors/emg", 2000, 2000, 4);
+pub const FT: ServiceSpec = spec("sensors/ft", 200, 1, 4);
+pub const MOCAP: ServiceSpec = spec("sensors/mocap", 200, 1, 4);
+/// Two publishers during a hot-swap of the estimator, plus replay.
+pub const STIFFNESS: ServiceSpec = spec("estimator/stiffness", 1000, 1, 4);
+pub const ROBOT_STATE: ServiceSpec = spec("robot/state", 1000, 1, 4);
+pub const SOLVER_MIN_EFFORT: ServiceSpec = spec("solver/min_effort", 1000, 1, 4);
+pub const SOLVER_CMS_CDS: ServiceSpec = spec("solver/cms_cds", 1000, 1, 4);
+pub const ROBOT_COMMAND: ServiceSpec = spec("robot/command", 1000, 1, 4);
+pub const TRACE_LOOP: ServiceSpec = spec("trace/loop", 1000, 1, 4);
+/// Every process publishes here.
+pub const HEARTBEAT: ServiceSpec = ServiceSpec {
+    max_publishers: 32,
+    ..spec("system/heartbeat", 10, 1, 32)
+};
+
+/// All services, for tools that walk the whole graph (status, record).
+pub const ALL: [ServiceSpec; 10] = [
+    EMG,
+    FT,
+    MOCAP,
+    STIFFNESS,
+    ROBOT_STATE,
+    SOLVER_MIN_EFFORT,
+    SOLVER_CMS_CDS,
+    ROBOT_COMMAND,
+    TRACE_LOOP,
+    HEARTBEAT,
+];
+
+/// Environment variable that carries the graph prefix to every process.
+pub const PREFIX_ENV: &str = "TELEIMP_PREFIX";
+
+/// Characters allowed in a prefix: it becomes part of service names and of file names.
+pub fn validate_prefix(prefix: &str) -> Result<(), String> {
+    if prefix.len() > 32 {
+        return Err(format!("prefix '{prefix}' is longer than 32 characters"));
+    }
+    match prefix
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
+    {
+        Some(c) => Err(format!(
+            "prefix '{prefix}' contains '{c}'; use only letters, digits, '-' and '_'"
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The full service name under a graph prefix: "PREFIX/name", or "name" without one.
+pub fn full_name(prefix: &str, spec: &ServiceSpec) -> String {
+    if prefix.is_empty() {
+        spec.name.to_string()
+    } else {
+        format!("{prefix}/{}", spec.name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_unique_and_prefixed() {
+        let mut names: Vec<_> = ALL.iter().map(|s| s.name).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), ALL.len());
+        assert_eq!(full_name("t1", &ROBOT_STATE), "t1/robot/state");
+        assert_eq!(full_name("", &ROBOT_STATE), "robot/state");
+    }
+
+    #[test]
+    fn every_buffer_holds_a_second_and_the_history() {
+        for s in ALL {
+            assert!(s.buffer >= s.rate_hz as usize, "{}", s.name);
+            assert!(s.buffer >= s.history, "{}", s.name);
+        }
+        assert!(EMG.history >= 2000);
+        assert!(STIFFNESS.max_publishers >= 2);
+    }
+
+    #[test]
+    fn prefixes_are_checked() {
+        assert!(validate_prefix("test_12-a").is_ok());
+        assert!(validate_prefix("a/b").is_err());
+        assert!(validate_prefix(&"a".repeat(33)).is_err());
+    }
+}
