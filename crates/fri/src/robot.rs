@@ -1,0 +1,386 @@
+//! The robot side of the FRI session, as a pure state machine: which answers were in time,
+//! the resulting quality, and the monitor <-> command transitions of the real controller.
+//!
+//! The real thresholds of KUKA's controller are not public (FRI.md); here quality is read
+//! off the misses among the last `window` cycles, and every threshold is configurable.
+//! A cycle is good when a valid command reflecting its measurement arrives before the next
+//! measurement is due; otherwise it is a miss. A miss whose answer arrives later is "late",
+//! one whose answer never arrives is "missing".
+
+use crate::{Command, Quality, State};
+
+/// When quality rises and falls, and when command mode starts and stops.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QualityThresholds {
+    /// Cycles over which misses are counted.
+    pub window: usize,
+    /// At most this many misses in the window: PERFECT.
+    pub perfect_max_misses: usize,
+    /// At most this many: OK.
+    pub ok_max_misses: usize,
+    /// At most this many: BAD; more: UNACCEPTABLE.
+    pub bad_max_misses: usize,
+    /// Consecutive PERFECT cycles in monitor mode before the (simulated) KRL program calls
+    /// friStart and the robot enters command mode.
+    pub command_after_perfect_cycles: u32,
+    /// Command mode is left (and the robot stopped) when quality falls below this.
+    pub min_command_quality: Quality,
+}
+
+impl Default for QualityThresholds {
+    fn default() -> Self {
+        Self {
+            window: 100,
+            perfect_max_misses: 1,
+            ok_max_misses: 5,
+            bad_max_misses: 20,
+            command_after_perfect_cycles: 200,
+            min_command_quality: Quality::Ok,
+        }
+    }
+}
+
+impl QualityThresholds {
+    /// Checks the thresholds are ordered and the window non-empty.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.window == 0 || self.window > 10_000 {
+            return Err(format!(
+                "window must be 1..=10000 cycles, not {}",
+                self.window
+            ));
+        }
+        if !(self.perfect_max_misses <= self.ok_max_misses
+            && self.ok_max_misses <= self.bad_max_misses
+            && self.bad_max_misses < self.window)
+        {
+            return Err(format!(
+                "need perfect_max_misses <= ok_max_misses <= bad_max_misses < window, got {} {} {} {}",
+                self.perfect_max_misses, self.ok_max_misses, self.bad_max_misses, self.window
+            ));
+        }
+        Ok(())
+    }
+
+    fn quality(&self, misses: usize) -> Quality {
+        if misses <= self.perfect_max_misses {
+            Quality::Perfect
+        } else if misses <= self.ok_max_misses {
+            Quality::Ok
+        } else if misses <= self.bad_max_misses {
+            Quality::Bad
+        } else {
+            Quality::Unacceptable
+        }
+    }
+}
+
+/// Counters of the session since start.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Counters {
+    pub measurements: u64,
+    pub answers_ok: u64,
+    /// Cycles without a timely answer.
+    pub misses: u64,
+    /// Answers that arrived after their cycle ended (each also counted as a miss).
+    pub late: u64,
+    /// Datagrams that were not a valid command.
+    pub bad_answers: u64,
+    /// Times the robot was stopped for a limit violation.
+    pub limit_stops: u64,
+    /// Times command mode was entered.
+    pub command_starts: u64,
+}
+
+impl Counters {
+    /// Misses whose answer never came.
+    pub fn missing(&self) -> u64 {
+        self.misses - self.late
+    }
+}
+
+/// What a datagram was, for the caller.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Answer {
+    /// The command for the current cycle, in time.
+    InTime(Command),
+    /// A valid command for an earlier cycle.
+    Late,
+    /// A second answer to the current cycle.
+    Duplicate,
+    /// Not a valid command datagram.
+    Invalid(crate::FriError),
+}
+
+/// A change of state at the end of a cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transition {
+    None,
+    EnteredCommand,
+    /// Quality fell below the minimum in command mode.
+    DroppedToMonitor(Quality),
+}
+
+pub struct RobotSession {
+    thresholds: QualityThresholds,
+    /// Ring of the last `window` cycles, true = miss.
+    ring: Vec<bool>,
+    ring_pos: usize,
+    misses_in_window: usize,
+    state: State,
+    quality: Quality,
+    perfect_cycles: u32,
+    send_seq: u16,
+    answered: bool,
+    cycle_open: bool,
+    counters: Counters,
+}
+
+impl RobotSession {
+    /// A session in monitor mode with no answer seen yet (quality UNACCEPTABLE).
+    pub fn new(thresholds: QualityThresholds) -> Self {
+        let window = thresholds.window.max(1);
+        Self {
+            quality: thresholds.quality(window),
+            thresholds,
+            ring: vec![true; window],
+            ring_pos: 0,
+            misses_in_window: window,
+            state: State::Monitor,
+            perfect_cycles: 0,
+            send_seq: 0,
+            answered: false,
+            cycle_open: false,
+            counters: Counters::default(),
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+    pub fn quality(&self) -> Quality {
+        self.quality
+    }
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+    /// Fraction of missed cycles in the window.
+    pub fn miss_rate(&self) -> f32 {
+        self.misses_in_window as f32 / self.ring.len() as f32
+    }
+
+    /// Opens a cycle: returns the sendSeqCount for its measurement.
+    pub fn begin_cycle(&mut self) -> u16 {
+        self.send_seq = crate::seq_next(self.send_seq);
+        self.answered = false;
+        self.cycle_open = true;
+        self.counters.measurements += 1;
+        self.send_seq
+    }
+
+    /// Classifies a datagram received during the open cycle.
+    pub fn on_datagram(&mut self, bytes: &[u8]) -> Answer {
+        let cmd = match Command::decode(bytes) {
+            Ok(cmd) => cmd,
+            Err(e) => {
+                self.counters.bad_answers += 1;
+                return Answer::Invalid(e);
+            }
+        };
+        if cmd.header.refl_seq == self.send_seq && self.cycle_open {
+            if self.answered {
+                return Answer::Duplicate;
+            }
+            self.answered = true;
+            self.counters.answers_ok += 1;
+            Answer::InTime(cmd)
+        } else {
+            // Any other reflected counter answers an earlier cycle (u16 counters wrap, so
+            // "earlier" is all that is not the current one).
+            self.counters.late += 1;
+            Answer::Late
+        }
+    }
+
+    /// Closes the cycle: records a miss if it went unanswered, updates quality and state.
+    pub fn end_cycle(&mut self) -> Transition {
+        self.cycle_open = false;
+        let miss = !self.answered;
+        if miss {
+            self.counters.misses += 1;
+        }
+        if self.ring[self.ring_pos] {
+            self.misses_in_window -= 1;
+        }
+        self.ring[self.ring_pos] = miss;
+        if miss {
+            self.misses_in_window += 1;
+        }
+        self.ring_pos = (self.ring_pos + 1) % self.ring.len();
+        self.quality = self.thresholds.quality(self.misses_in_window);
+
+        match self.state {
+            State::Monitor | State::Off => {
+                if self.quality == Quality::Perfect {
+                    self.perfect_cycles += 1;
+                } else {
+                    self.perfect_cycles = 0;
+                }
+                if self.perfect_cycles >= self.thresholds.command_after_perfect_cycles {
+                    self.state = State::Command;
+                    self.perfect_cycles = 0;
+                    self.counters.command_starts += 1;
+                    return Transition::EnteredCommand;
+                }
+                Transition::None
+            }
+            State::Command => {
+                if self.quality < self.thresholds.min_command_quality {
+                    self.state = State::Monitor;
+                    return Transition::DroppedToMonitor(self.quality);
+                }
+                Transition::None
+            }
+        }
+    }
+
+    /// Stops the robot for a limit violation: back to monitor mode.
+    pub fn limit_stop(&mut self) {
+        self.counters.limit_stops += 1;
+        self.state = State::Monitor;
+        self.perfect_cycles = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Header, CMD_SIZE};
+
+    fn answer(seq: u16) -> [u8; CMD_SIZE] {
+        let mut buf = [0u8; CMD_SIZE];
+        Command {
+            header: Header {
+                send_seq: seq,
+                refl_seq: seq,
+            },
+            ..Default::default()
+        }
+        .encode(&mut buf);
+        buf
+    }
+
+    fn thresholds() -> QualityThresholds {
+        QualityThresholds {
+            window: 10,
+            perfect_max_misses: 0,
+            ok_max_misses: 2,
+            bad_max_misses: 5,
+            command_after_perfect_cycles: 3,
+            min_command_quality: Quality::Ok,
+        }
+    }
+
+    fn good_cycle(s: &mut RobotSession) -> Transition {
+        let seq = s.begin_cycle();
+        assert!(matches!(s.on_datagram(&answer(seq)), Answer::InTime(_)));
+        s.end_cycle()
+    }
+
+    #[test]
+    fn quality_rises_then_command_mode_starts() {
+        let mut s = RobotSession::new(thresholds());
+        assert_eq!(s.quality(), Quality::Unacceptable);
+        let mut seen = vec![s.quality()];
+        let mut entered_at = None;
+        for i in 0..20 {
+            if good_cycle(&mut s) == Transition::EnteredCommand {
+                entered_at = Some(i);
+            }
+            if seen.last() != Some(&s.quality()) {
+                seen.push(s.quality());
+            }
+        }
+        assert_eq!(
+            seen,
+            vec![
+                Quality::Unacceptable,
+                Quality::Bad,
+                Quality::Ok,
+                Quality::Perfect
+            ]
+        );
+        // PERFECT after 10 good cycles, command mode after 3 PERFECT cycles.
+        assert_eq!(entered_at, Some(11));
+        assert_eq!(s.state(), State::Command);
+        assert_eq!(s.counters().misses, 0);
+    }
+
+    #[test]
+    fn missing_answers_drop_command_mode_and_are_counted() {
+        let mut s = RobotSession::new(thresholds());
+        while s.state() != State::Command {
+            good_cycle(&mut s);
+        }
+        let mut transitions = vec![];
+        for _ in 0..3 {
+            s.begin_cycle();
+            transitions.push(s.end_cycle());
+        }
+        assert_eq!(
+            transitions,
+            vec![
+                Transition::None,
+                Transition::None,
+                Transition::DroppedToMonitor(Quality::Bad)
+            ]
+        );
+        assert_eq!(s.state(), State::Monitor);
+        assert_eq!(s.counters().misses, 3);
+        assert_eq!(s.counters().missing(), 3);
+    }
+
+    #[test]
+    fn late_duplicate_and_invalid_answers() {
+        let mut s = RobotSession::new(thresholds());
+        let first = s.begin_cycle();
+        s.end_cycle();
+        let second = s.begin_cycle();
+        assert_eq!(s.on_datagram(&answer(first)), Answer::Late);
+        assert!(matches!(s.on_datagram(&answer(second)), Answer::InTime(_)));
+        assert_eq!(s.on_datagram(&answer(second)), Answer::Duplicate);
+        assert!(matches!(s.on_datagram(&[0u8; 10]), Answer::Invalid(_)));
+        s.end_cycle();
+        let c = s.counters();
+        assert_eq!(
+            (c.misses, c.late, c.missing(), c.answers_ok, c.bad_answers),
+            (1, 1, 0, 1, 1)
+        );
+    }
+
+    #[test]
+    fn limit_stop_returns_to_monitor() {
+        let mut s = RobotSession::new(thresholds());
+        while s.state() != State::Command {
+            good_cycle(&mut s);
+        }
+        s.limit_stop();
+        assert_eq!(s.state(), State::Monitor);
+        assert_eq!(s.counters().limit_stops, 1);
+        // and it comes back after enough good cycles
+        for _ in 0..3 {
+            good_cycle(&mut s);
+        }
+        assert_eq!(s.state(), State::Command);
+    }
+
+    #[test]
+    fn thresholds_are_validated() {
+        assert!(QualityThresholds::default().validate().is_ok());
+        let bad = QualityThresholds {
+            ok_max_misses: 0,
+            perfect_max_misses: 1,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+}
