@@ -1,0 +1,364 @@
+//! Typed iceoryx2 ports. Every pub/sub service is paired with an event service of the same
+//! name: iceoryx2 pub/sub alone wakes nobody, so [`Publisher::send`] also notifies, and a
+//! [`Subscriber`] attaches to a WaitSet through its listener.
+
+use core::time::Duration;
+use std::cell::Cell;
+use std::fmt;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::waitset::WaitSetRunResult;
+use ipc_types::services::ServiceSpec;
+use ipc_types::{monotonic_ns, Sample};
+
+use crate::shutdown;
+
+/// An iceoryx2 operation that failed, with what was being done.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IceoryxError(pub String);
+
+impl fmt::Display for IceoryxError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for IceoryxError {}
+
+fn err<E: fmt::Debug>(what: impl fmt::Display) -> impl FnOnce(E) -> IceoryxError {
+    move |e| IceoryxError(format!("{what}: {e:?}"))
+}
+
+/// The iceoryx2 configuration of a graph: the global one with a file prefix derived from
+/// the graph prefix, so every shared-memory segment and file of a graph carries its name
+/// (`iox2_PREFIX_...`) and graphs never see each other's resources.
+pub fn iceoryx_config(prefix: &str) -> Result<Config, IceoryxError> {
+    ipc_types::services::validate_prefix(prefix).map_err(IceoryxError)?;
+    let mut config = Config::global_config().clone();
+    let file_prefix = if prefix.is_empty() {
+        "iox2_".to_string()
+    } else {
+        format!("iox2_{prefix}_")
+    };
+    config.global.prefix = FileName::new(file_prefix.as_bytes())
+        .map_err(err(format!("invalid iceoryx2 file prefix '{file_prefix}'")))?;
+    Ok(config)
+}
+
+/// Removes the resources of nodes whose process died. Returns (removed, failed).
+pub fn cleanup_dead_nodes(config: &Config) -> Result<(u64, u64), IceoryxError> {
+    let (mut removed, mut failed) = (0, 0);
+    Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            let id = *view.id();
+            match view.blocking_remove_stale_resources(Duration::from_millis(500)) {
+                Ok(()) => removed += 1,
+                Err(e) => {
+                    eprintln!("cannot remove the resources of dead node {id:?}: {e:?}");
+                    failed += 1;
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(err("cannot list the iceoryx2 nodes"))?;
+    Ok((removed, failed))
+}
+
+/// Releases a graph's iceoryx2 domain once its last node is gone: removes the resources of
+/// dead nodes and, if no node is alive any more, the domain's persistent management segment
+/// (iceoryx2 keeps it for the lifetime of the machine otherwise). Returns what it did.
+///
+/// Call it only when the graph is stopped: a process of the graph that starts while this
+/// runs would have its node counter reset.
+pub fn release_domain(config: &Config) -> Result<String, IceoryxError> {
+    let (removed, failed) = cleanup_dead_nodes(config)?;
+    let mut alive = 0;
+    Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Alive(_) = state {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(err("cannot list the iceoryx2 nodes"))?;
+    let mut report = format!("{removed} dead nodes cleaned up ({failed} failed)");
+    if alive == 0 {
+        // SAFETY: no node of this domain is alive (just listed), so no process uses the
+        // management segment.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(config) }
+            .map_err(err("cannot remove the management segment"))?;
+        report.push_str(", domain released");
+    } else {
+        report.push_str(&format!(", {alive} nodes still alive: domain kept"));
+    }
+    Ok(report)
+}
+
+/// One process's handle on the graph: its iceoryx2 node under the graph prefix.
+pub struct Context {
+    pub node: Node<ipc::Service>,
+    pub prefix: String,
+    pub name: String,
+}
+
+impl Context {
+    /// Creates the node `name` in the graph `prefix`, and installs the SIGINT/SIGTERM
+    /// handler (iceoryx2's own signal handling is disabled: [`shutdown`] owns the signals).
+    pub fn new(name: &str, prefix: &str) -> Result<Self, IceoryxError> {
+        shutdown::install().map_err(IceoryxError)?;
+        Self::without_signal_handler(name, prefix)
+    }
+
+    /// As [`Context::new`], but leaves SIGINT/SIGTERM alone (for tests and embedders that
+    /// own the process's signals).
+    pub fn without_signal_handler(name: &str, prefix: &str) -> Result<Self, IceoryxError> {
+        // iceoryx2 warns that no config file was loaded on every start; the defaults are
+        // what we want. IOX2_LOG_LEVEL still overrides.
+        set_log_level_from_env_or(LogLevel::Error);
+        let config = iceoryx_config(prefix)?;
+        let node_name = NodeName::new(name).map_err(err(format!("invalid node name '{name}'")))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(err(format!("cannot create the iceoryx2 node '{name}'")))?;
+        Ok(Self {
+            node,
+            prefix: prefix.to_string(),
+            name: name.to_string(),
+        })
+    }
+
+    /// A WaitSet that leaves the signals to [`shutdown`].
+    pub fn waitset(&self) -> Result<WaitSet<ipc::Service>, IceoryxError> {
+        WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(err("cannot create a WaitSet"))
+    }
+
+    fn service_name(&self, spec: &ServiceSpec) -> Result<(String, ServiceName), IceoryxError> {
+        let full = ipc_types::services::full_name(&self.prefix, spec);
+        let name =
+            ServiceName::new(&full).map_err(err(format!("invalid service name '{full}'")))?;
+        Ok((full, name))
+    }
+
+    fn pubsub<T: Sample>(
+        &self,
+        spec: &ServiceSpec,
+    ) -> Result<
+        (
+            String,
+            PubSubFactory<ipc::Service, T, ()>,
+            iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+        ),
+        IceoryxError,
+    > {
+        let (full, name) = self.service_name(spec)?;
+        let pubsub = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .history_size(spec.history)
+            .subscriber_max_buffer_size(spec.buffer)
+            .max_publishers(spec.max_publishers)
+            .max_subscribers(spec.max_subscribers)
+            .max_nodes(spec.max_nodes)
+            .open_or_create()
+            .map_err(err(format!("cannot open the service '{full}'")))?;
+        let event = self
+            .node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(spec.max_publishers)
+            .max_listeners(spec.max_subscribers)
+            .max_nodes(spec.max_nodes)
+            .open_or_create()
+            .map_err(err(format!("cannot open the event service '{full}'")))?;
+        Ok((full, pubsub, event))
+    }
+
+    pub fn publisher<T: Sample>(&self, spec: &ServiceSpec) -> Result<Publisher<T>, IceoryxError> {
+        let (full, pubsub, event) = self.pubsub::<T>(spec)?;
+        let publisher = pubsub
+            .publisher_builder()
+            .create()
+            .map_err(err(format!("cannot create a publisher on '{full}'")))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(err(format!("cannot create a notifier on '{full}'")))?;
+        Ok(Publisher {
+            publisher,
+            notifier,
+            name: full,
+            seq: Cell::new(0),
+            last_update_ns: Cell::new(monotonic_ns()),
+        })
+    }
+
+    pub fn subscriber<T: Sample>(&self, spec: &ServiceSpec) -> Result<Subscriber<T>, IceoryxError> {
+        let (full, pubsub, event) = self.pubsub::<T>(spec)?;
+        let subscriber = pubsub
+            .subscriber_builder()
+            .buffer_size(spec.buffer)
+            .create()
+            .map_err(err(format!("cannot create a subscriber on '{full}'")))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(err(format!("cannot create a listener on '{full}'")))?;
+        Ok(Subscriber {
+            subscriber,
+            listener,
+            service: pubsub,
+            name: full,
+        })
+    }
+}
+
+/// Publishes samples of `T` and wakes the subscribers. Numbers the samples: `header.seq`
+/// is set here, +1 per sample.
+pub struct Publisher<T: Sample> {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    name: String,
+    seq: Cell<u64>,
+    last_update_ns: Cell<u64>,
+}
+
+/// How often a publisher looks for new subscribers by itself (upstream issue #1641: a
+/// restarted subscriber is otherwise not always seen).
+const UPDATE_CONNECTIONS_NS: u64 = 100_000_000;
+
+impl<T: Sample> Publisher<T> {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Number of samples sent so far (the next sample's seq).
+    pub fn sent(&self) -> u64 {
+        self.seq.get()
+    }
+
+    /// Continues the numbering at `seq` (a replacement instance continuing a stream).
+    pub fn set_next_seq(&self, seq: u64) {
+        self.seq.set(seq);
+    }
+
+    /// Sends `value` with the next sequence number and notifies the listeners.
+    pub fn send(&self, mut value: T) -> Result<(), IceoryxError> {
+        value.header_mut().seq = self.seq.get();
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(err(format!("cannot loan a sample on '{}'", self.name)))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(err(format!("cannot send on '{}'", self.name)))?;
+        self.seq.set(self.seq.get() + 1);
+        self.notifier
+            .notify()
+            .map_err(err(format!("cannot notify on '{}'", self.name)))?;
+        let now = monotonic_ns();
+        if now.saturating_sub(self.last_update_ns.get()) > UPDATE_CONNECTIONS_NS {
+            self.last_update_ns.set(now);
+            self.publisher
+                .update_connections()
+                .map_err(err(format!("cannot update connections on '{}'", self.name)))?;
+        }
+        Ok(())
+    }
+}
+
+/// Receives samples of `T`; attach it to a WaitSet to be woken by each send.
+pub struct Subscriber<T: Sample> {
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    service: PubSubFactory<ipc::Service, T, ()>,
+    name: String,
+}
+
+impl<T: Sample> fmt::Debug for Subscriber<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Subscriber({})", self.name)
+    }
+}
+
+impl<T: Sample> FileDescriptorBased for Subscriber<T> {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        self.listener.file_descriptor()
+    }
+}
+
+impl<T: Sample> SynchronousMultiplexing for Subscriber<T> {}
+
+impl<T: Sample> Subscriber<T> {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Consumes pending wake-ups, so a WaitSet does not fire again for samples that were
+    /// already read. Every receive path calls it first.
+    fn drain_events(&self) -> Result<(), IceoryxError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(err(format!("cannot read events of '{}'", self.name)))
+    }
+
+    /// Calls `f` with every pending sample, oldest first; returns how many there were.
+    pub fn receive_all(&self, mut f: impl FnMut(&T)) -> Result<usize, IceoryxError> {
+        self.drain_events()?;
+        let mut n = 0;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(err(format!("cannot receive on '{}'", self.name)))?
+        {
+            f(sample.payload());
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// The newest pending sample, dropping older ones.
+    pub fn latest(&self) -> Result<Option<T>, IceoryxError> {
+        let mut last = None;
+        self.receive_all(|s| last = Some(*s))?;
+        Ok(last)
+    }
+
+    /// Number of publishers currently connected to the service.
+    pub fn publisher_count(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+}
+
+/// Runs `on_event` for every WaitSet event until it returns Stop or SIGINT/SIGTERM
+/// arrives. The WaitSet also wakes every `max_sleep`, so a shutdown request is seen even
+/// when nothing happens: a process never blocks forever and never spins.
+pub fn run_waitset(
+    waitset: &WaitSet<ipc::Service>,
+    max_sleep: Duration,
+    mut on_event: impl FnMut(WaitSetAttachmentId<ipc::Service>) -> CallbackProgression,
+) -> Result<(), IceoryxError> {
+    while !shutdown::requested() {
+        match waitset
+            .wait_and_process_once_with_timeout(&mut on_event, max_sleep)
+            .map_err(err("WaitSet failed"))?
+        {
+            WaitSetRunResult::StopRequest | WaitSetRunResult::TerminationRequest => break,
+            WaitSetRunResult::Interrupt | WaitSetRunResult::AllEventsHandled => {}
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,98 @@
+//! The process runtime of teleimp: everything a teleimp process needs around its
+//! algorithm, and nothing else.
+//!
+//! - [`Context`]: the iceoryx2 node of one process, under the graph prefix, with typed
+//!   [`Publisher`]s and [`Subscriber`]s that pair every pub/sub service with an event service
+//!   of the same name, so a send wakes the subscribers' WaitSets;
+//! - [`run_waitset`]: the event loop over an iceoryx2 WaitSet (notifications, deadlines,
+//!   intervals) that ends cleanly on SIGINT/SIGTERM ([`shutdown`]);
+//! - [`HeartbeatSender`]: the 10 Hz heartbeat every process sends;
+//! - [`config::load`]: TOML loading that names the file, the key and the reason;
+//! - [`realtime`]: optional SCHED_FIFO / affinity / mlockall, applied when permitted;
+//! - [`ProcessArgs`]: the command-line flags every process shares.
+//!
+//! It is not for algorithms (those live in the pure crates) nor for the layout of the
+//! samples (that is `ipc-types`).
+
+pub mod config;
+mod heartbeat;
+mod ipc;
+pub mod realtime;
+pub mod shutdown;
+
+pub use heartbeat::HeartbeatSender;
+pub use ipc::{
+    cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, Context, IceoryxError,
+    Publisher, Subscriber,
+};
+
+use clap::Args;
+
+/// The flags every teleimp process accepts.
+#[derive(Debug, Clone, Args)]
+pub struct ProcessArgs {
+    /// Service-name prefix of the graph this process belongs to; keeps several graphs (or
+    /// tests) apart on one machine.
+    #[arg(long, env = ipc_types::services::PREFIX_ENV, default_value = "")]
+    pub prefix: String,
+    /// Name this process publishes in its heartbeat (defaults to the binary's name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Instance id, to tell two instances of the same process apart.
+    #[arg(long, default_value_t = 0)]
+    pub instance: u64,
+    /// Run the main loop with SCHED_FIFO at this priority (1-99), if permitted.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Pin the process to these CPUs (comma separated), if permitted.
+    #[arg(long, value_delimiter = ',')]
+    pub cpus: Vec<usize>,
+    /// Lock all memory (mlockall) to avoid page faults in the loop, if permitted.
+    #[arg(long)]
+    pub mlockall: bool,
+}
+
+impl ProcessArgs {
+    /// The real-time settings asked for on the command line.
+    pub fn realtime(&self) -> realtime::Settings {
+        realtime::Settings {
+            priority: self.rt_priority,
+            cpus: self.cpus.clone(),
+            mlockall: self.mlockall,
+        }
+    }
+}
+
+/// Waits until `fd` is readable or `timeout` has passed; true if readable.
+///
+/// Uses ppoll, whose timeout is a high-resolution timer: a socket's SO_RCVTIMEO counts in
+/// scheduler ticks (4 ms at HZ=250) and cannot time a 1 ms cycle.
+pub fn wait_readable(
+    fd: std::os::fd::BorrowedFd<'_>,
+    timeout: core::time::Duration,
+) -> std::io::Result<bool> {
+    use std::os::fd::AsRawFd;
+    let mut pfd = libc::pollfd {
+        fd: fd.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one pollfd we own, a timespec we own, no signal mask change.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+    match rc {
+        -1 => {
+            let e = std::io::Error::last_os_error();
+            if e.kind() == std::io::ErrorKind::Interrupted {
+                Ok(false)
+            } else {
+                Err(e)
+            }
+        }
+        0 => Ok(false),
+        _ => Ok(true),
+    }
+}

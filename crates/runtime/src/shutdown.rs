@@ -1,0 +1,30 @@
+//! SIGINT/SIGTERM handling: the signal only sets a flag; loops check it once per tick, so
+//! the current tick finishes and the process exits through its normal drop path (which
+//! removes its iceoryx2 resources).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Once;
+
+static REQUESTED: AtomicBool = AtomicBool::new(false);
+static INSTALL: Once = Once::new();
+
+/// Installs the handler for SIGINT and SIGTERM (idempotent).
+pub fn install() -> Result<(), String> {
+    let mut result = Ok(());
+    INSTALL.call_once(|| {
+        if let Err(e) = ctrlc::set_handler(|| REQUESTED.store(true, Ordering::SeqCst)) {
+            result = Err(format!("cannot install the SIGINT/SIGTERM handler: {e}"));
+        }
+    });
+    result
+}
+
+/// True once SIGINT or SIGTERM was received (or [`request`] was called).
+pub fn requested() -> bool {
+    REQUESTED.load(Ordering::Relaxed)
+}
+
+/// Asks every loop of this process to stop after its current tick.
+pub fn request() {
+    REQUESTED.store(true, Ordering::SeqCst);
+}
