@@ -99,6 +99,9 @@ impl Counters {
 }
 
 /// What a datagram was, for the caller.
+// Returned by value once per datagram and never stored: boxing the command would put an
+// allocation on the 1 kHz path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Answer {
     /// The command for the current cycle, in time.

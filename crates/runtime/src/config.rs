@@ -54,16 +54,17 @@ pub fn parse<T: DeserializeOwned>(text: &str, origin: &Path) -> Result<T, Config
         }
         let inner = e.inner();
         let reason = inner.message().trim().to_string();
-        // serde names an unknown field in the message, the path stops at its parent.
+        // serde names an unknown field in the message, the path stops at its parent...
         if let Some(field) = reason
             .strip_prefix("unknown field `")
             .and_then(|r| r.split('`').next())
         {
-            key = if key.is_empty() {
-                field.to_string()
-            } else {
-                format!("{key}.{field}")
-            };
+            // ... except sometimes at the top level, where it already ends with the field.
+            if key.is_empty() {
+                key = field.to_string();
+            } else if key != field && !key.ends_with(&format!(".{field}")) {
+                key = format!("{key}.{field}");
+            }
         }
         let line = inner
             .span()
@@ -124,6 +125,25 @@ mod tests {
             msg.starts_with("g.toml:6: key 'item[1].rat': unknown field `rat`"),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn unknown_top_level_key() {
+        let e = parse::<Outer>("name = 'a'\nnmae = 'b'\n", Path::new("g.toml")).unwrap_err();
+        assert_eq!(e.key, "nmae");
+        #[derive(Debug, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        #[allow(dead_code)]
+        struct WithDefaults {
+            rate: f64,
+        }
+        impl Default for WithDefaults {
+            fn default() -> Self {
+                Self { rate: 1.0 }
+            }
+        }
+        let e = parse::<WithDefaults>("rat = 2.0\n", Path::new("g.toml")).unwrap_err();
+        assert_eq!(e.key, "rat");
     }
 
     #[test]

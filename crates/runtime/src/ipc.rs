@@ -12,6 +12,13 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+/// The pub/sub service and its same-named event service.
+struct Services<T: Sample> {
+    full: String,
+    pubsub: PubSubFactory<ipc::Service, T, ()>,
+    event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
 use iceoryx2::waitset::WaitSetRunResult;
 use ipc_types::services::ServiceSpec;
 use ipc_types::{monotonic_ns, Sample};
@@ -150,17 +157,7 @@ impl Context {
         Ok((full, name))
     }
 
-    fn pubsub<T: Sample>(
-        &self,
-        spec: &ServiceSpec,
-    ) -> Result<
-        (
-            String,
-            PubSubFactory<ipc::Service, T, ()>,
-            iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-        ),
-        IceoryxError,
-    > {
+    fn pubsub<T: Sample>(&self, spec: &ServiceSpec) -> Result<Services<T>, IceoryxError> {
         let (full, name) = self.service_name(spec)?;
         let pubsub = self
             .node
@@ -182,11 +179,19 @@ impl Context {
             .max_nodes(spec.max_nodes)
             .open_or_create()
             .map_err(err(format!("cannot open the event service '{full}'")))?;
-        Ok((full, pubsub, event))
+        Ok(Services {
+            full,
+            pubsub,
+            event,
+        })
     }
 
     pub fn publisher<T: Sample>(&self, spec: &ServiceSpec) -> Result<Publisher<T>, IceoryxError> {
-        let (full, pubsub, event) = self.pubsub::<T>(spec)?;
+        let Services {
+            full,
+            pubsub,
+            event,
+        } = self.pubsub::<T>(spec)?;
         let publisher = pubsub
             .publisher_builder()
             .create()
@@ -205,7 +210,11 @@ impl Context {
     }
 
     pub fn subscriber<T: Sample>(&self, spec: &ServiceSpec) -> Result<Subscriber<T>, IceoryxError> {
-        let (full, pubsub, event) = self.pubsub::<T>(spec)?;
+        let Services {
+            full,
+            pubsub,
+            event,
+        } = self.pubsub::<T>(spec)?;
         let subscriber = pubsub
             .subscriber_builder()
             .buffer_size(spec.buffer)

@@ -53,6 +53,18 @@ pub struct ProcessArgs {
 }
 
 impl ProcessArgs {
+    /// Joins the graph as `--name` (default `default_name`): creates the node and the
+    /// heartbeat, applies the real-time settings and prints what became of each.
+    pub fn start(&self, default_name: &str) -> Result<(Context, HeartbeatSender), IceoryxError> {
+        let name = self.name.as_deref().unwrap_or(default_name);
+        let ctx = Context::new(name, &self.prefix)?;
+        let heartbeat = HeartbeatSender::new(&ctx, self.instance)?;
+        for outcome in realtime::apply(&self.realtime()) {
+            println!("{name}: real-time {outcome}");
+        }
+        Ok((ctx, heartbeat))
+    }
+
     /// The real-time settings asked for on the command line.
     pub fn realtime(&self) -> realtime::Settings {
         realtime::Settings {
@@ -95,4 +107,29 @@ pub fn wait_readable(
         0 => Ok(false),
         _ => Ok(true),
     }
+}
+
+/// Runs a process's `main` body and turns an error into one line on stderr
+/// ("NAME: reason") and exit status 1, instead of Rust's Debug dump.
+pub fn run_main(
+    name: &str,
+    body: impl FnOnce() -> Result<(), Box<dyn std::error::Error>>,
+) -> std::process::ExitCode {
+    match body() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// True for socket errors that only mean "nothing to read now": a timeout, a signal, or an
+/// ICMP port-unreachable left by a peer that is not (yet, or any more) listening.
+pub fn is_transient(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind::*;
+    matches!(
+        e.kind(),
+        WouldBlock | TimedOut | Interrupted | ConnectionRefused
+    )
 }

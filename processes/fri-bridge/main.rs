@@ -1,0 +1,391 @@
+//! fri-bridge: the FRI remote, the 1 kHz loop to the robot.
+//!
+//! Woken by each measurement datagram (a blocking socket), it publishes robot/state, waits
+//! for the solver targets computed from this tick within a deadline budget, checks the
+//! command (finite, joint position and velocity limits), answers the robot and publishes
+//! robot/command and trace/loop. It answers every valid measurement, whatever the other
+//! processes do: a late or absent solver is replaced by the last command (held position),
+//! and in monitor mode the answer mirrors the robot, as FRI requires.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Parser;
+use ipc_types::services::{
+    ROBOT_COMMAND, ROBOT_STATE, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP,
+};
+use ipc_types::{
+    command_flags as cf, control_mode, fri_bridge_counters as bc, monotonic_ns, process_state,
+    JointCommand, JointTarget, LoopTrace, RobotState,
+};
+use serde::Deserialize;
+use teleimp_fri::{flags, Command, Header, Measurement, State, CMD_SIZE};
+use teleimp_runtime::{config, shutdown, ProcessArgs, Subscriber};
+
+use ipc_types::limits;
+
+/// fri-bridge: the FRI remote between the robot (or robot-sim) and the solvers.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    #[command(flatten)]
+    common: ProcessArgs,
+    /// TOML configuration (see configs/fri-bridge/default.toml); built-in defaults otherwise.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// UDP address to receive measurements on; overrides the configuration.
+    #[arg(long)]
+    bind: Option<SocketAddr>,
+}
+
+#[derive(Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct Config {
+    bind: SocketAddr,
+    /// How long to wait for this tick's solver targets, us.
+    deadline_budget_us: u64,
+    /// Commands are kept this far inside the position limits, rad.
+    position_margin_rad: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            bind: "127.0.0.1:49938".parse().unwrap(),
+            deadline_budget_us: 400,
+            position_margin_rad: 0.01,
+        }
+    }
+}
+
+impl Config {
+    fn load(path: Option<&PathBuf>) -> Result<Self, config::ConfigError> {
+        let Some(path) = path else {
+            return Ok(Self::default());
+        };
+        let c: Config = config::load(path)?;
+        if c.deadline_budget_us > 900 {
+            return Err(config::invalid(
+                path,
+                "deadline_budget_us",
+                "must leave time to answer within the 1 ms cycle (at most 900)",
+            ));
+        }
+        if !(0.0..0.5).contains(&c.position_margin_rad) {
+            return Err(config::invalid(
+                path,
+                "position_margin_rad",
+                "must be within 0..0.5 rad",
+            ));
+        }
+        Ok(c)
+    }
+}
+
+/// Flags of a solver that missed this tick, in the order of the solver subscribers.
+const MISSED: [u64; 2] = [cf::MISSED_MIN_EFFORT, cf::MISSED_CMS_CDS];
+
+fn fresh(target: &Option<JointTarget>, origin_ns: u64) -> bool {
+    target.is_some_and(|t| t.header.origin_ns == origin_ns)
+}
+
+fn main() -> std::process::ExitCode {
+    teleimp_runtime::run_main("fri-bridge", run)
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    let mut cfg = Config::load(args.config.as_ref())?;
+    if let Some(bind) = args.bind {
+        cfg.bind = bind;
+    }
+    let (ctx, mut heartbeat) = args.common.start("fri-bridge")?;
+    let name = ctx.name.clone();
+    let state_pub = ctx.publisher::<RobotState>(&ROBOT_STATE)?;
+    let command_pub = ctx.publisher::<JointCommand>(&ROBOT_COMMAND)?;
+    let trace_pub = ctx.publisher::<LoopTrace>(&TRACE_LOOP)?;
+    let solvers: [Subscriber<JointTarget>; 2] = [
+        ctx.subscriber(&SOLVER_MIN_EFFORT)?,
+        ctx.subscriber(&SOLVER_CMS_CDS)?,
+    ];
+    let mut targets: [Option<JointTarget>; 2] = [None; 2];
+    let waitset = ctx.waitset()?;
+    let _guards = solvers
+        .iter()
+        .map(|s| waitset.attach_notification(s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| format!("cannot attach the solver subscribers to the WaitSet: {e:?}"))?;
+
+    let socket = UdpSocket::bind(cfg.bind).map_err(|e| format!("cannot bind {}: {e}", cfg.bind))?;
+    // The timeout only bounds how long a shutdown request or a heartbeat waits when no
+    // robot is sending; measurements wake the loop at once.
+    socket.set_read_timeout(Some(Duration::from_millis(100)))?;
+    println!("{name}: FRI remote listening on {}", socket.local_addr()?);
+
+    let budget_ns = cfg.deadline_budget_us * 1000;
+    let mut rx = [0u8; 2048];
+    let mut tx = [0u8; CMD_SIZE];
+    let mut counters = [0u64; 8];
+    let mut last_q: Option<[f64; 7]> = None;
+    let mut last_error_report = 0u64;
+
+    while !shutdown::requested() {
+        heartbeat.maybe_send(process_state::RUNNING, counters[bc::ANSWERED], counters)?;
+        let (n, robot) = match socket.recv_from(&mut rx) {
+            Ok(v) => v,
+            Err(e) if teleimp_runtime::is_transient(&e) => continue,
+            Err(e) => return Err(format!("receiving on {}: {e}", cfg.bind).into()),
+        };
+        let recv_ns = monotonic_ns();
+        let msr = match Measurement::decode(&rx[..n]) {
+            Ok(m) => m,
+            Err(e) => {
+                counters[bc::BAD_DATAGRAMS] += 1;
+                if recv_ns.saturating_sub(last_error_report) > 1_000_000_000 {
+                    last_error_report = recv_ns;
+                    eprintln!(
+                        "{name}: ignored datagram from {robot}: {e} ({} ignored so far)",
+                        counters[bc::BAD_DATAGRAMS]
+                    );
+                }
+                continue;
+            }
+        };
+
+        state_pub.send(robot_state(&msr, recv_ns))?;
+        let state_published_ns = monotonic_ns();
+
+        // Wait for this tick's solver targets, within the budget.
+        let deadline = recv_ns + budget_ns;
+        let mut flags_out = 0;
+        let running = solvers.each_ref().map(|s| s.publisher_count() > 0);
+        loop {
+            for (s, t) in solvers.iter().zip(targets.iter_mut()) {
+                if let Some(new) = s.latest()? {
+                    *t = Some(new);
+                }
+            }
+            let pending = (0..2).any(|i| running[i] && !fresh(&targets[i], recv_ns));
+            let now = monotonic_ns();
+            if !pending || now >= deadline {
+                break;
+            }
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |_| iceoryx2::prelude::CallbackProgression::Continue,
+                    Duration::from_nanos(deadline - now),
+                )
+                .map_err(|e| format!("WaitSet failed: {e:?}"))?;
+        }
+        for i in 0..2 {
+            if running[i] && !fresh(&targets[i], recv_ns) {
+                flags_out |= MISSED[i];
+            }
+        }
+        if flags_out != 0 {
+            counters[bc::DEADLINE_MISSES] += 1;
+        }
+        let targets_ns = monotonic_ns();
+
+        // The command: mirror in monitor mode, else the first fresh solver target, else hold.
+        let mirrored: [f64; 7] =
+            core::array::from_fn(|i| (msr.cmd_jnt_pos[i] + msr.cmd_jnt_pos_fri_offset[i]) as f64);
+        let (desired, mode_flags) = if msr.state != State::Command {
+            (mirrored, cf::MIRRORED)
+        } else if let Some(t) = targets
+            .iter()
+            .flatten()
+            .find(|t| t.header.origin_ns == recv_ns)
+        {
+            (t.q, 0)
+        } else {
+            (last_q.unwrap_or(mirrored), 0)
+        };
+        let dt = if msr.desired_cmd_sample_time.is_finite() && msr.desired_cmd_sample_time > 0.0 {
+            msr.desired_cmd_sample_time as f64
+        } else {
+            0.001
+        };
+        let reference = last_q.unwrap_or(mirrored);
+        let (q_cmd, safety) = if msr.state == State::Command {
+            check_command(&desired, &reference, dt, cfg.position_margin_rad)
+        } else {
+            (desired, 0)
+        };
+        if safety != 0 {
+            counters[bc::SAFETY_INTERVENTIONS] += 1;
+        }
+        last_q = Some(q_cmd);
+
+        let cmd = Command {
+            header: Header {
+                send_seq: msr.header.send_seq,
+                refl_seq: msr.header.send_seq,
+            },
+            cmd_flags: flags::JNTPOS,
+            jnt_pos: q_cmd.map(|v| v as f32),
+            ..Default::default()
+        };
+        cmd.encode(&mut tx);
+        if let Err(e) = socket.send_to(&tx, robot) {
+            counters[bc::SEND_ERRORS] += 1;
+            eprintln!("{name}: cannot answer {robot}: {e}");
+        } else {
+            counters[bc::ANSWERED] += 1;
+        }
+        let sent_ns = monotonic_ns();
+        counters[bc::FRI_STATE] = msr.state as u64;
+
+        let mut command = JointCommand {
+            fri_seq: msr.header.send_seq as u64,
+            flags: cmd.cmd_flags as u64,
+            mode: control_mode::POSITION,
+            q: q_cmd,
+            safety: safety | mode_flags,
+            ..Default::default()
+        };
+        command.header.stamp_ns = sent_ns;
+        command.header.origin_ns = recv_ns;
+        command_pub.send(command)?;
+        let mut trace = LoopTrace {
+            fri_seq: msr.header.send_seq as u64,
+            recv_ns,
+            state_published_ns,
+            targets_ns,
+            sent_ns,
+            latency_ns: sent_ns - recv_ns,
+            flags: flags_out | safety | mode_flags,
+            deadline_misses: counters[bc::DEADLINE_MISSES],
+            ..Default::default()
+        };
+        trace.header.stamp_ns = sent_ns;
+        trace.header.origin_ns = recv_ns;
+        trace_pub.send(trace)?;
+    }
+    println!(
+        "{name}: stopped after {} answers, {} bad datagrams ignored, {} deadline misses",
+        counters[bc::ANSWERED],
+        counters[bc::BAD_DATAGRAMS],
+        counters[bc::DEADLINE_MISSES]
+    );
+    Ok(())
+}
+
+/// Makes `desired` safe to send: non-finite entries keep the previous command, positions
+/// stay `margin` inside the limits, and each step stays within the velocity limit over
+/// `dt`. Returns the command and the `command_flags` of what was changed.
+fn check_command(desired: &[f64; 7], previous: &[f64; 7], dt: f64, margin: f64) -> ([f64; 7], u64) {
+    let mut q = *desired;
+    let mut safety = 0;
+    for i in 0..7 {
+        if !q[i].is_finite() {
+            q[i] = previous[i];
+            safety |= cf::NON_FINITE;
+        }
+        let limit = limits::POSITION[i] - margin;
+        if q[i].abs() > limit {
+            q[i] = q[i].clamp(-limit, limit);
+            safety |= cf::POSITION_CLAMPED;
+        }
+        let max_step = limits::VELOCITY[i] * dt;
+        let step = q[i] - previous[i];
+        if step.abs() > max_step {
+            q[i] = previous[i] + step.clamp(-max_step, max_step);
+            safety |= cf::VELOCITY_CLAMPED;
+        }
+    }
+    (q, safety)
+}
+
+/// The measurement in teleimp's conventions (wrench and Jacobian rows x y z rx ry rz).
+fn robot_state(m: &Measurement, recv_ns: u64) -> RobotState {
+    let mut s = RobotState {
+        fri_seq: m.header.send_seq as u64,
+        fri_state: m.state as u64,
+        fri_quality: m.quality as u64,
+        control_mode: m.control as u64,
+        power: m.power as u64,
+        fri_time: m.timestamp as f64,
+        fri_stats: [m.answer_rate, m.latency, m.jitter, m.miss_rate].map(f64::from),
+        fri_miss_counter: m.miss_counter as u64,
+        ..Default::default()
+    };
+    s.header.stamp_ns = recv_ns;
+    s.header.origin_ns = recv_ns;
+    for i in 0..7 {
+        s.q[i] = m.msr_jnt_pos[i] as f64;
+        s.q_cmd[i] = (m.cmd_jnt_pos[i] + m.cmd_jnt_pos_fri_offset[i]) as f64;
+        s.tau[i] = m.msr_jnt_trq[i] as f64;
+        s.tau_ext[i] = m.est_ext_jnt_trq[i] as f64;
+        s.gravity[i] = m.gravity[i] as f64;
+    }
+    // FRI orders the rotational part Z Y X; teleimp X Y Z.
+    const ROW: [usize; 6] = [0, 1, 2, 5, 4, 3];
+    for (r, &fri_r) in ROW.iter().enumerate() {
+        s.ext_wrench[r] = m.est_ext_tcp_ft[fri_r] as f64;
+        for c in 0..7 {
+            s.jacobian[r * 7 + c] = m.jacobian[fri_r * 7 + c] as f64;
+        }
+    }
+    for (i, v) in m.msr_cart_pos.iter().enumerate() {
+        s.pose[i] = *v as f64;
+    }
+    s.pose[15] = 1.0;
+    for (d, v) in s.mass_matrix.iter_mut().zip(m.mass_matrix.iter()) {
+        *d = *v as f64;
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_default_file_equals_built_in_defaults() {
+        let path = PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/fri-bridge/default.toml"
+        ));
+        assert_eq!(Config::load(Some(&path)).unwrap(), Config::default());
+    }
+
+    #[test]
+    fn check_command_replaces_nan_and_clamps() {
+        let prev = [0.0; 7];
+        let mut want = [0.0001; 7];
+        want[0] = f64::NAN;
+        want[1] = 10.0;
+        let (q, safety) = check_command(&want, &prev, 0.001, 0.01);
+        assert_eq!(q[0], 0.0);
+        assert!((q[1] - limits::VELOCITY[1] * 0.001).abs() < 1e-15);
+        assert_eq!(q[2], 0.0001);
+        assert_eq!(
+            safety,
+            cf::NON_FINITE | cf::POSITION_CLAMPED | cf::VELOCITY_CLAMPED
+        );
+        // Inside the limits but not the margin: the command moves inward, at most one
+        // velocity-limited step per cycle, and never outside the limits.
+        let near: [f64; 7] = core::array::from_fn(|i| limits::POSITION[i] - 0.0001);
+        let (q, safety) = check_command(&near, &near, 0.001, 0.01);
+        for i in 0..7 {
+            assert!(q[i].abs() < limits::POSITION[i]);
+            assert!((near[i] - q[i] - limits::VELOCITY[i] * 0.001).abs() < 1e-12);
+        }
+        assert_ne!(safety & cf::POSITION_CLAMPED, 0);
+    }
+
+    #[test]
+    fn robot_state_reorders_fri_rotations() {
+        let mut m = Measurement {
+            est_ext_tcp_ft: [1.0, 2.0, 3.0, 30.0, 20.0, 10.0],
+            ..Default::default()
+        };
+        m.jacobian[3 * 7] = 7.0; // FRI row RZ, column 0
+        let s = robot_state(&m, 5);
+        assert_eq!(s.ext_wrench, [1.0, 2.0, 3.0, 10.0, 20.0, 30.0]);
+        assert_eq!(s.jacobian[5 * 7], 7.0); // teleimp row wz
+        assert_eq!(s.header.origin_ns, 5);
+    }
+}

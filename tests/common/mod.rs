@@ -1,0 +1,342 @@
+//! Shared pieces of the integration tests: a unique graph prefix and FRI port per test, a
+//! graph file using the freshly built binaries, the supervisor as a child process that is
+//! stopped (and, failing that, killed) when the test ends however it ends, and an observer
+//! that reads heartbeats on the test's prefix.
+#![allow(dead_code)]
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader};
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use ipc_types::services::HEARTBEAT;
+use ipc_types::Heartbeat;
+use teleimp_runtime::{Context, Subscriber};
+
+pub const TELEIMP: &str = env!("CARGO_BIN_EXE_teleimp");
+pub const ROBOT_SIM: &str = env!("CARGO_BIN_EXE_robot-sim");
+pub const FRI_BRIDGE: &str = env!("CARGO_BIN_EXE_fri-bridge");
+
+/// A prefix no other test (or test run) uses.
+pub fn unique_prefix(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t{}{}{}",
+        std::process::id(),
+        tag,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A UDP port on 127.0.0.1 that was free a moment ago.
+pub fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A scratch directory for one test, removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(prefix: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("teleimp-test-{prefix}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Writes the simulated graph (fri-bridge, robot-sim) on `port` into `dir`.
+pub fn write_sim_graph(dir: &Path, port: u16) -> PathBuf {
+    let text = format!(
+        r#"
+[graph]
+description = "test graph"
+startup_timeout_s = 20.0
+
+[[process]]
+name = "fri-bridge"
+binary = "{FRI_BRIDGE}"
+args = ["--bind", "127.0.0.1:{port}"]
+
+[[process]]
+name = "robot-sim"
+binary = "{ROBOT_SIM}"
+args = ["--remote", "127.0.0.1:{port}"]
+after = ["fri-bridge"]
+"#
+    );
+    let path = dir.join("graph.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A child process that is sent SIGTERM, then SIGKILL, when dropped.
+pub struct Guard {
+    pub child: Child,
+    pub name: String,
+}
+
+impl Guard {
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// SIGTERM, then wait up to `timeout`; SIGKILL if it is still running.
+    pub fn stop(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        if let Ok(Some(s)) = self.child.try_wait() {
+            return Some(s);
+        }
+        // SAFETY: signalling our own unreaped child.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let t0 = Instant::now();
+        while t0.elapsed() < timeout {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        eprintln!("{} did not stop within {timeout:?}: killing it", self.name);
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        None
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        self.stop(Duration::from_secs(10));
+    }
+}
+
+/// `teleimp up` running in the background, its stdout collected line by line.
+pub struct Supervisor {
+    pub guard: Guard,
+    pub lines: Arc<Mutex<Vec<String>>>,
+}
+
+impl Supervisor {
+    pub fn start(graph: &Path, prefix: &str) -> Self {
+        let mut child = Command::new(TELEIMP)
+            .args(["up", "--prefix", prefix])
+            .arg(graph)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start teleimp up");
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        let out = child.stdout.take().unwrap();
+        let sink = lines.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                println!("[teleimp up] {line}");
+                sink.lock().unwrap().push(line);
+            }
+        });
+        let sup = Self {
+            guard: Guard {
+                child,
+                name: "teleimp up".into(),
+            },
+            lines,
+        };
+        sup.wait_for_line("graph up", Duration::from_secs(60));
+        sup
+    }
+
+    pub fn wait_for_line(&self, needle: &str, timeout: Duration) -> String {
+        let t0 = Instant::now();
+        loop {
+            if let Some(l) = self
+                .lines
+                .lock()
+                .unwrap()
+                .iter()
+                .find(|l| l.contains(needle))
+            {
+                return l.clone();
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "no line containing '{needle}' from teleimp up within {timeout:?}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+/// Runs `teleimp ARGS --prefix PREFIX` to completion.
+pub fn teleimp(prefix: &str, args: &[&str]) -> Output {
+    let out = Command::new(TELEIMP)
+        .args(args)
+        .args(["--prefix", prefix])
+        .stdin(Stdio::null())
+        .output()
+        .expect("run teleimp");
+    println!(
+        "[teleimp {}] status {:?}\n{}{}",
+        args.join(" "),
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Reads the heartbeats of a graph from the test process.
+pub struct Observer {
+    // Field order: the subscriber must go before the node.
+    sub: Subscriber<Heartbeat>,
+    _ctx: Context,
+    pub latest: HashMap<String, Heartbeat>,
+}
+
+impl Observer {
+    pub fn new(prefix: &str) -> Self {
+        let ctx = Context::without_signal_handler(
+            &format!("test-observer-{}", std::process::id()),
+            prefix,
+        )
+        .unwrap();
+        let sub = ctx.subscriber(&HEARTBEAT).unwrap();
+        Self {
+            sub,
+            _ctx: ctx,
+            latest: HashMap::new(),
+        }
+    }
+
+    pub fn poll(&mut self) {
+        let latest = &mut self.latest;
+        self.sub
+            .receive_all(|h| {
+                latest.insert(h.name(), *h);
+            })
+            .unwrap();
+    }
+
+    /// Waits until `name`'s heartbeat satisfies `pred`; returns that heartbeat.
+    pub fn wait_for(
+        &mut self,
+        name: &str,
+        timeout: Duration,
+        pred: impl Fn(&Heartbeat) -> bool,
+    ) -> Heartbeat {
+        let t0 = Instant::now();
+        loop {
+            self.poll();
+            if let Some(h) = self.latest.get(name).filter(|h| pred(h)) {
+                return *h;
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "{name}: condition not met within {timeout:?}; last heartbeat {:?}",
+                self.latest.get(name)
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// The next heartbeat of `name` sent after now.
+    pub fn fresh(&mut self, name: &str) -> Heartbeat {
+        let now = ipc_types::monotonic_ns();
+        self.wait_for(name, Duration::from_secs(5), |h| h.header.stamp_ns > now)
+    }
+}
+
+/// True while `pid` exists and is not a zombie.
+pub fn alive(pid: u64) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            s.rsplit_once(')')
+                .is_some_and(|(_, r)| !r.trim_start().starts_with('Z'))
+        })
+        .unwrap_or(false)
+}
+
+/// Files iceoryx2 left for the graph `prefix` (shared memory and its root directory).
+pub fn leftover_iceoryx_files(prefix: &str) -> Vec<PathBuf> {
+    let needle = format!("iox2_{prefix}_");
+    let mut found = Vec::new();
+    let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p.clone());
+            }
+            if e.file_name().to_string_lossy().contains(&needle) {
+                found.push(p);
+            }
+        }
+    }
+    found
+}
+
+/// The simulated graph of one test, up and in command mode: its own prefix and FRI port,
+/// the supervisor, and an observer of its heartbeats.
+pub struct SimGraph {
+    pub prefix: String,
+    pub port: u16,
+    /// Dropped explicitly (`take`) before checks that need the test's node gone.
+    pub obs: Option<Observer>,
+    pub sup: Supervisor,
+    _tmp: TempDir,
+}
+
+impl SimGraph {
+    /// Starts it and waits until robot-sim is in command mode; returns that heartbeat too.
+    pub fn start(tag: &str) -> (Self, Heartbeat) {
+        let prefix = unique_prefix(tag);
+        let tmp = TempDir::new(&prefix);
+        let port = free_udp_port();
+        let graph = write_sim_graph(&tmp.0, port);
+        let sup = Supervisor::start(&graph, &prefix);
+        let mut obs = Observer::new(&prefix);
+        let commanding = obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
+            h.counters[ipc_types::robot_sim_counters::FRI_STATE] == ipc_types::fri_state::COMMAND
+        });
+        let g = Self {
+            prefix,
+            port,
+            obs: Some(obs),
+            sup,
+            _tmp: tmp,
+        };
+        (g, commanding)
+    }
+
+    pub fn obs(&mut self) -> &mut Observer {
+        self.obs.as_mut().expect("observer still open")
+    }
+
+    /// `teleimp down`, and the supervisor's clean exit; returns its output lines.
+    pub fn down(mut self) -> Vec<String> {
+        self.obs = None;
+        assert!(teleimp(&self.prefix, &["down"]).status.success());
+        let status = self
+            .sup
+            .guard
+            .stop(Duration::from_secs(10))
+            .expect("supervisor exited");
+        assert!(status.success(), "teleimp up ended with {status:?}");
+        let lines = self.sup.lines.lock().unwrap().clone();
+        lines
+    }
+}

@@ -1,0 +1,103 @@
+//! A bad graph file is refused before anything starts, with the file and the key named.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+fn up_fails(text: &str, tag: &str) -> String {
+    let prefix = unique_prefix(tag);
+    let tmp = TempDir::new(&prefix);
+    let path = tmp.0.join("bad.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = teleimp(&prefix, &["up", path.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!stdout.contains("pid"), "something was started:\n{stdout}");
+    // Nothing of this graph is sending heartbeats, and nothing of it is on disk.
+    let mut obs = Observer::new(&prefix);
+    std::thread::sleep(Duration::from_millis(250));
+    obs.poll();
+    assert!(
+        obs.latest.is_empty(),
+        "heartbeats seen: {:?}",
+        obs.latest.keys()
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        stderr.contains(path.to_str().unwrap()),
+        "file not named: {stderr}"
+    );
+    stderr
+}
+
+#[test]
+fn unknown_key_is_named() {
+    let text = format!(
+        "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\n\n[[process]]\nname = \"robot-sim\"\nbinary = \"{ROBOT_SIM}\"\nrestrat = \"always\"\n"
+    );
+    let e = up_fails(&text, "key");
+    assert!(
+        e.contains(":8: key 'process[1].restrat': unknown field `restrat`"),
+        "{e}"
+    );
+}
+
+#[test]
+fn missing_binary_is_named() {
+    let text = format!(
+        "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\n\n[[process]]\nname = \"robot-sim\"\nbinary = \"robot-sim-that-does-not-exist\"\n"
+    );
+    let e = up_fails(&text, "bin");
+    assert!(e.contains("key 'process[1].binary'"), "{e}");
+    assert!(e.contains("robot-sim-that-does-not-exist"), "{e}");
+}
+
+#[test]
+fn bad_value_and_syntax_are_named() {
+    let e = up_fails(
+        &format!("[graph]\nstartup_timeout_s = -1.0\n[[process]]\nname = \"a\"\nbinary = \"{FRI_BRIDGE}\"\n"),
+        "val",
+    );
+    assert!(e.contains("key 'graph.startup_timeout_s'"), "{e}");
+    let e = up_fails("[[process]\nname = 1\n", "syn");
+    assert!(e.contains("bad.toml:1"), "{e}");
+}
+
+#[test]
+fn a_process_that_dies_at_start_stops_the_graph() {
+    // robot-sim refuses its config: the graph must not come up, and the bridge that was
+    // already started must be stopped again.
+    let prefix = unique_prefix("die");
+    let tmp = TempDir::new(&prefix);
+    let bad_cfg = tmp.0.join("sim.toml");
+    std::fs::write(&bad_cfg, "period_s = 5.0\n").unwrap();
+    let port = free_udp_port();
+    let graph = tmp.0.join("graph.toml");
+    std::fs::write(
+        &graph,
+        format!(
+            "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\nargs = [\"--bind\", \"127.0.0.1:{port}\"]\n\n\
+             [[process]]\nname = \"robot-sim\"\nbinary = \"{ROBOT_SIM}\"\nargs = [\"--config\", \"sim.toml\"]\n"
+        ),
+    )
+    .unwrap();
+    let out = teleimp(&prefix, &["up", graph.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("robot-sim exit 1 before its first heartbeat"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("key 'period_s'"),
+        "robot-sim's reason not shown: {stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("stopped fri-bridge"), "{stdout}");
+    assert_eq!(
+        leftover_iceoryx_files(&prefix),
+        Vec::<std::path::PathBuf>::new()
+    );
+}

@@ -1,0 +1,122 @@
+//! `teleimp up` with robot-sim and fri-bridge as real processes on real shared memory and
+//! loopback UDP: the FRI loop runs at 1 kHz in command mode, status and latency report on
+//! it, and `teleimp down` leaves no process and no iceoryx2 file behind.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+use ipc_types::services::{ROBOT_COMMAND, ROBOT_STATE};
+use ipc_types::{fri_state, robot_sim_counters as rc, JointCommand, RobotState};
+use teleimp_runtime::Context;
+
+#[test]
+fn five_seconds_of_fri_in_command_mode_then_clean_shutdown() {
+    let (mut g, before) = SimGraph::start("up");
+    let prefix = g.prefix.clone();
+    let bridge = g.obs().fresh("fri-bridge");
+
+    // Independently of robot-sim's counters, pair what the bridge published: every
+    // command must reflect the sequence counter of the measurement it answers.
+    let ctx =
+        Context::without_signal_handler(&format!("test-pairs-{}", std::process::id()), &prefix)
+            .unwrap();
+    let states = ctx.subscriber::<RobotState>(&ROBOT_STATE).unwrap();
+    let commands = ctx.subscriber::<JointCommand>(&ROBOT_COMMAND).unwrap();
+    let mut sent = std::collections::HashMap::new();
+    let (mut paired, mut mismatched) = (0u64, 0u64);
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(50));
+        states
+            .receive_all(|s| {
+                sent.insert(s.header.origin_ns, s.fri_seq);
+            })
+            .unwrap();
+        commands
+            .receive_all(|c| match sent.remove(&c.header.origin_ns) {
+                Some(seq) if seq == c.fri_seq => paired += 1,
+                Some(_) => mismatched += 1,
+                None => {}
+            })
+            .unwrap();
+        g.obs().poll();
+    }
+    let after = g.obs().fresh("robot-sim");
+    let answered = after.counters[rc::ANSWERS_OK] - before.counters[rc::ANSWERS_OK];
+    let measurements = after.counters[rc::MEASUREMENTS] - before.counters[rc::MEASUREMENTS];
+    let elapsed_s = (after.header.stamp_ns - before.header.stamp_ns) as f64 * 1e-9;
+    println!(
+        "robot-sim over {elapsed_s:.2} s: {measurements} measurements, {answered} answered in time, \
+         {} late, {} missing; bridge pairs: {paired} matched, {mismatched} mismatched",
+        after.counters[rc::LATE] - before.counters[rc::LATE],
+        after.counters[rc::MISSING] - before.counters[rc::MISSING],
+    );
+    assert!(elapsed_s >= 5.0);
+    assert!(
+        answered >= 4900,
+        "only {answered} answers in time over {elapsed_s:.2} s"
+    );
+    assert_eq!(
+        after.counters[rc::BAD_ANSWERS],
+        0,
+        "robot-sim saw malformed answers"
+    );
+    assert_eq!(
+        after.counters[rc::FRI_STATE],
+        fri_state::COMMAND,
+        "robot left command mode"
+    );
+    assert_eq!(mismatched, 0);
+    assert!(paired >= 4900, "only {paired} state/command pairs seen");
+    drop(commands);
+    drop(states);
+    drop(ctx);
+
+    // The other commands read the same graph.
+    let status = teleimp(&prefix, &["status"]);
+    assert!(status.status.success());
+    let table = String::from_utf8_lossy(&status.stdout);
+    for name in ["fri-bridge", "robot-sim", "supervisor"] {
+        assert!(
+            table
+                .lines()
+                .any(|l| l.starts_with(name) && l.contains("running")),
+            "{name} missing:\n{table}"
+        );
+    }
+    let latency = teleimp(&prefix, &["latency", "--seconds", "1"]);
+    assert!(latency.status.success());
+    let report = String::from_utf8_lossy(&latency.stdout);
+    for key in [
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "deadline misses",
+        "robot-sim (pid",
+    ] {
+        assert!(report.contains(key), "'{key}' missing from:\n{report}");
+    }
+
+    let pids = [before.pid, bridge.pid, g.obs().fresh("supervisor").pid];
+    let lines = g.down();
+    assert!(
+        lines.iter().any(|l| l.contains("domain released")),
+        "{lines:?}"
+    );
+    for pid in pids {
+        assert!(!alive(pid), "pid {pid} still running after teleimp down");
+    }
+    assert_eq!(
+        leftover_iceoryx_files(&prefix),
+        Vec::<std::path::PathBuf>::new()
+    );
+    let status = teleimp(&prefix, &["status"]);
+    assert!(
+        !status.status.success(),
+        "status found processes after down"
+    );
+}

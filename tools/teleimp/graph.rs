@@ -1,0 +1,233 @@
+//! Process graph files: which processes `teleimp up` starts, in which order, with which
+//! arguments. Everything is checked before the first process starts.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use teleimp_runtime::config::{self, ConfigError};
+
+/// The graph `teleimp up` runs without an argument.
+pub const DEFAULT_GRAPH: &str = include_str!("../../configs/graphs/sim.toml");
+pub const DEFAULT_GRAPH_NAME: &str = "<embedded configs/graphs/sim.toml>";
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraphFile {
+    #[serde(default)]
+    pub graph: GraphSettings,
+    pub process: Vec<ProcessSpec>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphSettings {
+    pub description: String,
+    /// How long a process may take to send its first heartbeat.
+    pub startup_timeout_s: f64,
+    /// How long a process may take to exit after SIGTERM before it is killed.
+    pub stop_timeout_s: f64,
+}
+
+impl Default for GraphSettings {
+    fn default() -> Self {
+        Self {
+            description: String::new(),
+            startup_timeout_s: 10.0,
+            stop_timeout_s: 3.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessSpec {
+    /// Name of the process in the graph; also its heartbeat name (passed as --name).
+    pub name: String,
+    /// A program next to the teleimp binary or on PATH, or a path (relative to the graph
+    /// file's directory).
+    pub binary: String,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Processes whose heartbeat must be seen before this one starts.
+    #[serde(default)]
+    pub after: Vec<String>,
+}
+
+/// A checked graph, ready to start.
+#[derive(Debug, Clone)]
+pub struct Graph {
+    pub origin: PathBuf,
+    /// Working directory of the processes (the graph file's directory).
+    pub dir: PathBuf,
+    pub settings: GraphSettings,
+    pub processes: Vec<(ProcessSpec, PathBuf)>,
+}
+
+/// Loads `path`, or the embedded default graph when `None`, and checks it.
+pub fn load(path: Option<&Path>) -> Result<Graph, ConfigError> {
+    let (file, origin, dir) = match path {
+        Some(p) => {
+            let file: GraphFile = config::load(p)?;
+            let dir = p
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .map(Path::to_path_buf)
+                .unwrap_or_else(|| PathBuf::from("."));
+            (file, p.to_path_buf(), dir)
+        }
+        None => {
+            let origin = PathBuf::from(DEFAULT_GRAPH_NAME);
+            let file: GraphFile = config::parse(DEFAULT_GRAPH, &origin)?;
+            (file, origin, PathBuf::from("."))
+        }
+    };
+    check(file, origin, dir)
+}
+
+fn check(file: GraphFile, origin: PathBuf, dir: PathBuf) -> Result<Graph, ConfigError> {
+    let bad = |key: String, reason: String| config::invalid(&origin, key, reason);
+    let s = &file.graph;
+    if !(s.startup_timeout_s > 0.0 && s.startup_timeout_s <= 600.0) {
+        return Err(bad(
+            "graph.startup_timeout_s".into(),
+            "must be within 0..=600 s".into(),
+        ));
+    }
+    if !(s.stop_timeout_s > 0.0 && s.stop_timeout_s <= 600.0) {
+        return Err(bad(
+            "graph.stop_timeout_s".into(),
+            "must be within 0..=600 s".into(),
+        ));
+    }
+    if file.process.is_empty() {
+        return Err(bad("process".into(), "the graph has no [[process]]".into()));
+    }
+    let mut processes = Vec::new();
+    for (i, p) in file.process.iter().enumerate() {
+        if p.name.is_empty() || p.name.len() > ipc_types::Heartbeat::NAME_LEN {
+            return Err(bad(
+                format!("process[{i}].name"),
+                format!("must be 1 to {} bytes", ipc_types::Heartbeat::NAME_LEN),
+            ));
+        }
+        if !p
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(bad(
+                format!("process[{i}].name"),
+                format!("'{}' may contain only letters, digits, '-' and '_'", p.name),
+            ));
+        }
+        if file.process[..i].iter().any(|q| q.name == p.name) {
+            return Err(bad(
+                format!("process[{i}].name"),
+                format!("'{}' is used twice", p.name),
+            ));
+        }
+        for (j, dep) in p.after.iter().enumerate() {
+            if !file.process[..i].iter().any(|q| &q.name == dep) {
+                return Err(bad(
+                    format!("process[{i}].after[{j}]"),
+                    format!("'{dep}' is not a process listed before '{}'", p.name),
+                ));
+            }
+        }
+        let path = resolve_binary(&p.binary, &dir)
+            .map_err(|reason| bad(format!("process[{i}].binary"), reason))?;
+        processes.push((p.clone(), path));
+    }
+    Ok(Graph {
+        origin,
+        dir,
+        settings: file.graph,
+        processes,
+    })
+}
+
+/// Finds a program: a path (with a '/') relative to `dir`; else next to this executable
+/// (where cargo puts every binary of the workspace); else on PATH.
+fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, String> {
+    let is_executable = |p: &Path| {
+        use std::os::unix::fs::PermissionsExt;
+        p.metadata()
+            .map(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+            .unwrap_or(false)
+    };
+    if binary.contains('/') {
+        let p = dir.join(binary);
+        return if is_executable(&p) {
+            Ok(p)
+        } else {
+            Err(format!("'{}' is not an executable file", p.display()))
+        };
+    }
+    let own_dir = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf));
+    let mut searched = Vec::new();
+    for d in own_dir.into_iter().chain(
+        std::env::var_os("PATH")
+            .iter()
+            .flat_map(std::env::split_paths),
+    ) {
+        let p = d.join(binary);
+        if is_executable(&p) {
+            return Ok(p);
+        }
+        searched.push(d.display().to_string());
+    }
+    Err(format!(
+        "program '{binary}' not found next to teleimp or on PATH (build it with `cargo build --release`); searched {}",
+        searched.first().map(String::as_str).unwrap_or("nothing")
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Graph, ConfigError> {
+        let origin = PathBuf::from("g.toml");
+        let file: GraphFile = config::parse(text, &origin)?;
+        check(file, origin, PathBuf::from("."))
+    }
+
+    #[test]
+    fn default_graph_parses() {
+        let file: GraphFile = config::parse(DEFAULT_GRAPH, Path::new("x")).unwrap();
+        let names: Vec<_> = file.process.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["fri-bridge", "robot-sim"]);
+    }
+
+    #[test]
+    fn references_and_names_are_checked() {
+        let e = parse("[[process]]\nname='a'\nbinary='/bin/true'\nafter=['b']\n").unwrap_err();
+        assert_eq!(e.key, "process[0].after[0]");
+        let e = parse("[[process]]\nname='a'\nbinary='/bin/true'\n[[process]]\nname='a'\nbinary='/bin/true'\n")
+            .unwrap_err();
+        assert_eq!(e.key, "process[1].name");
+        let e = parse("[[process]]\nname='a b'\nbinary='/bin/true'\n").unwrap_err();
+        assert_eq!(e.key, "process[0].name");
+        let e = parse("process = []\n").unwrap_err();
+        assert_eq!(e.key, "process");
+    }
+
+    #[test]
+    fn missing_binary_names_the_key() {
+        let e = parse("[[process]]\nname='a'\nbinary='/bin/true'\n[[process]]\nname='b'\nbinary='no-such-teleimp-program'\n")
+            .unwrap_err();
+        assert_eq!(e.key, "process[1].binary");
+        assert!(e.reason.contains("no-such-teleimp-program"), "{e}");
+        let e = parse("[[process]]\nname='a'\nbinary='./no/such/file'\n").unwrap_err();
+        assert_eq!(e.key, "process[0].binary");
+    }
+
+    #[test]
+    fn paths_resolve_relative_to_the_graph() {
+        let g = parse("[[process]]\nname='a'\nbinary='/bin/true'\n").unwrap();
+        assert_eq!(g.processes[0].1, PathBuf::from("/bin/true"));
+        assert_eq!(g.settings.stop_timeout_s, 3.0);
+    }
+}

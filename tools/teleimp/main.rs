@@ -1,0 +1,94 @@
+//! teleimp: the one command-line tool of the Tele-Impedance stack.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand};
+
+mod graph;
+mod latency;
+mod status;
+mod supervisor;
+
+/// Run, watch and measure the teleimp process graph.
+///
+/// Every command works on one graph, chosen by --prefix (or TELEIMP_PREFIX): several graphs
+/// (or test runs) can share a machine without seeing each other.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Cli {
+    /// Graph prefix: service-name prefix and iceoryx2 file prefix of the graph.
+    #[arg(long, global = true, env = ipc_types::services::PREFIX_ENV, default_value = "")]
+    prefix: String,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Start the processes of a graph and supervise them until Ctrl-C or `teleimp down`.
+    ///
+    /// Without GRAPH, runs the embedded simulated graph (configs/graphs/sim.toml):
+    /// robot-sim and fri-bridge exchanging FRI datagrams at 1 kHz on loopback. The graph is
+    /// checked completely (keys, values, programs) before anything starts.
+    Up {
+        /// Graph file (TOML).
+        graph: Option<PathBuf>,
+        /// Only check the graph file and print what would start.
+        #[arg(long)]
+        check: bool,
+    },
+    /// Stop the running graph: processes in reverse start order, then the supervisor.
+    Down {
+        /// Seconds to wait for the supervisor to finish.
+        #[arg(long, default_value_t = 30)]
+        timeout: u64,
+    },
+    /// Print a table of the graph's processes: pid, state, loop rate, heartbeat age.
+    Status,
+    /// Measure the robot loop's latency (FRI measurement received -> answer sent).
+    ///
+    /// Prints p50, p90, p99, p99.9 and max over the window, the solver deadline misses, and
+    /// robot-sim's count of late and missing answers.
+    Latency {
+        /// Length of the measurement window.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    ipc_types::services::validate_prefix(&cli.prefix)?;
+    match cli.command {
+        Cmd::Up { graph, check } => {
+            let g = graph::load(graph.as_deref())?;
+            if check {
+                println!("{}: ok", g.origin.display());
+                for (p, bin) in &g.processes {
+                    println!("  {:<20} {} {}", p.name, bin.display(), p.args.join(" "));
+                }
+                return Ok(());
+            }
+            supervisor::up(g, &cli.prefix)
+        }
+        Cmd::Down { timeout } => supervisor::down(&cli.prefix, Duration::from_secs(timeout)),
+        Cmd::Status => status::status(&cli.prefix),
+        Cmd::Latency { seconds } => {
+            if !(seconds > 0.0 && seconds <= 3600.0) {
+                return Err("--seconds must be within 0..=3600".into());
+            }
+            latency::latency(&cli.prefix, seconds)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("teleimp: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
