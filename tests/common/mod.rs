@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use ipc_types::services::HEARTBEAT;
 use ipc_types::Heartbeat;
-use teleimp_runtime::{Context, Subscriber};
+use teleimp_runtime::{iceoryx_config, release_domain, Context, Subscriber};
 
 pub const TELEIMP: &str = env!("CARGO_BIN_EXE_teleimp");
 pub const ROBOT_SIM: &str = env!("CARGO_BIN_EXE_robot-sim");
@@ -196,11 +196,12 @@ pub fn teleimp(prefix: &str, args: &[&str]) -> Output {
     out
 }
 
-/// Reads the heartbeats of a graph from the test process.
+/// Reads the heartbeats of a graph from the test process. On drop it releases the graph's
+/// iceoryx2 domain if nothing else of the graph is alive, so tests leave no files behind.
 pub struct Observer {
     // Field order: the subscriber must go before the node.
-    sub: Subscriber<Heartbeat>,
-    _ctx: Context,
+    ports: Option<(Subscriber<Heartbeat>, Context)>,
+    prefix: String,
     pub latest: HashMap<String, Heartbeat>,
 }
 
@@ -213,19 +214,19 @@ impl Observer {
         .unwrap();
         let sub = ctx.subscriber(&HEARTBEAT).unwrap();
         Self {
-            sub,
-            _ctx: ctx,
+            ports: Some((sub, ctx)),
+            prefix: prefix.to_string(),
             latest: HashMap::new(),
         }
     }
 
     pub fn poll(&mut self) {
         let latest = &mut self.latest;
-        self.sub
-            .receive_all(|h| {
-                latest.insert(h.name(), *h);
-            })
-            .unwrap();
+        let (sub, _) = self.ports.as_ref().unwrap();
+        sub.receive_all(|h| {
+            latest.insert(h.name(), *h);
+        })
+        .unwrap();
     }
 
     /// Waits until `name`'s heartbeat satisfies `pred`; returns that heartbeat.
@@ -254,6 +255,15 @@ impl Observer {
     pub fn fresh(&mut self, name: &str) -> Heartbeat {
         let now = ipc_types::monotonic_ns();
         self.wait_for(name, Duration::from_secs(5), |h| h.header.stamp_ns > now)
+    }
+}
+
+impl Drop for Observer {
+    fn drop(&mut self) {
+        self.ports = None;
+        if let Ok(config) = iceoryx_config(&self.prefix) {
+            let _ = release_domain(&config);
+        }
     }
 }
 

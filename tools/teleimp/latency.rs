@@ -20,7 +20,10 @@ pub fn percentile(sorted: &[u64], p: f64) -> u64 {
 }
 
 pub fn latency(prefix: &str, seconds: f64) -> Result<(), Box<dyn std::error::Error>> {
-    let ctx = Context::new(&format!("teleimp-latency-{}", std::process::id()), prefix)?;
+    crate::with_node("latency", prefix, |ctx| measure(ctx, prefix, seconds))
+}
+
+fn measure(ctx: &Context, prefix: &str, seconds: f64) -> Result<(), Box<dyn std::error::Error>> {
     let traces = ctx.subscriber::<LoopTrace>(&TRACE_LOOP)?;
     let heartbeats = ctx.subscriber::<Heartbeat>(&HEARTBEAT)?;
     let waitset = ctx.waitset()?;

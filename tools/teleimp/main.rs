@@ -58,6 +58,25 @@ enum Cmd {
     },
 }
 
+/// Runs `f` with a short-lived node of the CLI in the graph `prefix`, then, with that node
+/// gone, releases the graph's iceoryx2 domain if no process of it is left (so a `status` of
+/// a stopped graph leaves nothing behind).
+pub fn with_node<T>(
+    what: &str,
+    prefix: &str,
+    f: impl FnOnce(&teleimp_runtime::Context) -> Result<T, Box<dyn std::error::Error>>,
+) -> Result<T, Box<dyn std::error::Error>> {
+    let result = {
+        let ctx = teleimp_runtime::Context::new(
+            &format!("teleimp-{what}-{}", std::process::id()),
+            prefix,
+        )?;
+        f(&ctx)
+    };
+    teleimp_runtime::release_domain(&teleimp_runtime::iceoryx_config(prefix)?)?;
+    result
+}
+
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     ipc_types::services::validate_prefix(&cli.prefix)?;
     match cli.command {

@@ -3,14 +3,14 @@
 use std::time::Duration;
 
 use ipc_types::{monotonic_ns, process_state};
-use teleimp_runtime::Context;
 
 use crate::supervisor::heartbeats_for;
 
 pub fn status(prefix: &str) -> Result<(), Box<dyn std::error::Error>> {
-    let ctx = Context::new(&format!("teleimp-status-{}", std::process::id()), prefix)?;
     // Three heartbeat periods: every live process is heard from at least twice.
-    let seen = heartbeats_for(&ctx, Duration::from_millis(300))?;
+    let seen = crate::with_node("status", prefix, |ctx| {
+        heartbeats_for(ctx, Duration::from_millis(300))
+    })?;
     if seen.is_empty() {
         return Err(
             format!("no process of graph '{prefix}' sent a heartbeat within 300 ms").into(),

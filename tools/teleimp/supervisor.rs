@@ -350,10 +350,9 @@ pub fn heartbeats_for(ctx: &Context, window: Duration) -> Result<HashMap<u64, He
 pub fn down(prefix: &str, timeout: Duration) -> Result<(), Error> {
     // The node is dropped before waiting: the supervisor releases the graph's iceoryx2
     // domain only when no node of it is left.
-    let seen = {
-        let ctx = Context::new(&format!("teleimp-down-{}", std::process::id()), prefix)?;
-        heartbeats_for(&ctx, Duration::from_millis(300))?
-    };
+    let seen = crate::with_node("down", prefix, |ctx| {
+        heartbeats_for(ctx, Duration::from_millis(300))
+    })?;
     let Some(sup) = seen.values().find(|h| h.name() == SUPERVISOR_NAME) else {
         return Err(format!(
             "no supervisor of graph '{prefix}' is running (no heartbeat within 300 ms)"
