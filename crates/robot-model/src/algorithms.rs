@@ -282,3 +282,53 @@ pub fn weighted_pseudo_inverse<const N: usize>(
     // (A^-1 J W^-1)^T = W^-1 J^T A^-1, since A is symmetric.
     Some(chol.solve(&jw).transpose())
 }
+
+/// The 6-D pose error of `x` with respect to `x_d`: position difference and the rotation
+/// vector of R_d R^T, both in the base frame.
+pub fn pose_error(x_d: &Isometry3<f64>, x: &Isometry3<f64>) -> Vector6<f64> {
+    let mut e = Vector6::zeros();
+    e.fixed_rows_mut::<3>(0)
+        .copy_from(&(x_d.translation.vector - x.translation.vector));
+    e.fixed_rows_mut::<3>(3)
+        .copy_from(&(x_d.rotation * x.rotation.inverse()).scaled_axis());
+    e
+}
+
+/// Closed-loop inverse kinematics with damped least squares: from `q0`, moves until
+/// `frame`'s pose is `target` (error norm below 1e-10) or `iterations` are spent. Each
+/// iteration's error is capped (5 cm, 0.2 rad) and the configuration is kept inside the
+/// joint limits, so the solution stays near `q0` on the same branch. Returns the
+/// configuration, or the residual error norm if it did not converge.
+pub fn inverse_kinematics<const N: usize>(
+    model: &Model<N>,
+    data: &mut Data<N>,
+    q0: &SVector<f64, N>,
+    frame: FrameId,
+    target: &Isometry3<f64>,
+    iterations: usize,
+) -> Result<SVector<f64, N>, f64> {
+    let (lower, upper) = (model.lower_limits(), model.upper_limits());
+    let mut q = *q0;
+    let mut err = f64::INFINITY;
+    for _ in 0..iterations {
+        forward_kinematics(model, data, &q);
+        let mut e = pose_error(target, &frame_pose(model, data, frame));
+        err = e.norm();
+        if err < 1e-10 {
+            return Ok(q);
+        }
+        let (p, r) = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm());
+        if p > 0.05 {
+            e.fixed_rows_mut::<3>(0).scale_mut(0.05 / p);
+        }
+        if r > 0.2 {
+            e.fixed_rows_mut::<3>(3).scale_mut(0.2 / r);
+        }
+        let j = frame_jacobian(model, data, frame);
+        let damped = j * j.transpose() + Matrix6::identity() * 1e-6;
+        let Some(chol) = damped.cholesky() else { break };
+        q += j.transpose() * chol.solve(&e);
+        q = q.zip_zip_map(&lower, &upper, |v, lo, hi| v.clamp(lo, hi));
+    }
+    Err(err)
+}

@@ -140,7 +140,7 @@ impl<const N: usize> Model<N> {
                     } else {
                         (j.limit.lower, j.limit.upper)
                     };
-                    if !(lower < upper) {
+                    if lower.is_nan() || upper.is_nan() || lower >= upper {
                         return Err(unsupported(format!(
                             "joint '{}' has limits lower {lower} >= upper {upper}",
                             j.name

@@ -1,0 +1,22 @@
+//! The simulated world of teleimp: the LWR 4+'s rigid-body dynamics under the control laws
+//! of KUKA's controller, and the peg-in-hole environment it touches.
+//!
+//! - [`RobotSim`]: M(q) qdd + c(q, qd) + tau_g(q) = tau + J^T F_ext, integrated with RK4 at a
+//!   configurable rate (substeps of the FRI cycle), with the controller evaluated
+//!   continuously inside the integrator: position, joint impedance and Cartesian impedance
+//!   ([`Control`]), torque limits, and the joint limits as stiff stops;
+//! - [`PegInHole`]: a hole in a table and a peg on the flange, contact as stiff springs with
+//!   damping and Coulomb friction; its wrench at the flange is what an F/T sensor measures.
+//!
+//! Pure and deterministic: no clock, no I/O. The robot-sim process drives it over FRI, tests
+//! and experiments drive it directly. Not for the operator (that comes with the sensing
+//! crate work) nor for the controllers under test (crates control).
+
+mod contact;
+mod robot;
+
+pub use contact::{ContactConfig, HoleConfig, PegConfig, PegInHole, Scenario};
+pub use robot::{Constant, Control, Environment, Gains, Nothing, RobotSim, SimConfig, StepReport};
+
+/// The default scenario file (configs/scenarios/peg_in_hole.toml).
+pub const PEG_IN_HOLE_TOML: &str = include_str!("../../../configs/scenarios/peg_in_hole.toml");
