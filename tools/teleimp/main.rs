@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 mod graph;
 mod latency;
+mod model;
 mod status;
 mod supervisor;
 
@@ -56,6 +57,13 @@ enum Cmd {
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
     },
+    /// Print the robot model at one configuration: pose and Jacobian of a frame, gravity
+    /// torques tau_g, their derivative H = d tau_g/dq and the mass matrix M.
+    ///
+    /// The same numbers the controllers compute (teleimp-robot-model), from the shipped
+    /// LWR 4+ URDF or --urdf, all in the base frame. tau_g is the torque that holds the
+    /// robot against gravity; Jacobian rows are vx vy vz wx wy wz. No graph is involved.
+    Model(model::ModelArgs),
 }
 
 /// Runs `f` with a short-lived node of the CLI in the graph `prefix`, then, with that node
@@ -99,6 +107,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
             latency::latency(&cli.prefix, seconds)
         }
+        Cmd::Model(args) => model::model(args),
     }
 }
 
