@@ -23,6 +23,8 @@ pub use clock::monotonic_ns;
 pub const N_JOINTS: usize = 7;
 /// Number of EMG channels.
 pub const N_EMG: usize = 8;
+/// Number of process-specific counters in a heartbeat.
+pub const HEARTBEAT_COUNTERS: usize = 16;
 
 /// The header every sample starts with.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
@@ -293,6 +295,11 @@ pub mod robot_sim_counters {
     pub const FRI_STATE: usize = 5;
     pub const FRI_QUALITY: usize = 6;
     pub const LIMIT_STOPS: usize = 7;
+    /// FRI control mode code (robot.control).
+    pub const CONTROL_MODE: usize = 8;
+    pub const MODE_REFUSALS: usize = 9;
+    /// Simulation steps whose state became non-finite (reset and stopped).
+    pub const SIM_FAULTS: usize = 10;
 }
 
 /// Meaning of [`Heartbeat::counters`] for fri-bridge.
@@ -325,7 +332,7 @@ pub struct Heartbeat {
     /// Main-loop rate over the last heartbeat period, Hz.
     pub rate_hz: f64,
     /// Process-specific counters (see the `*_counters` modules).
-    pub counters: [u64; 8],
+    pub counters: [u64; HEARTBEAT_COUNTERS],
 }
 
 impl Heartbeat {

@@ -62,7 +62,7 @@ fn trace_and_heartbeat() {
         header: 0, fri_seq: 24, recv_ns: 32, state_published_ns: 40, targets_ns: 48,
         sent_ns: 56, latency_ns: 64, flags: 72, deadline_misses: 80,
     });
-    assert_layout!(Heartbeat, 168, {
+    assert_layout!(Heartbeat, 232, {
         header: 0, name: 24, pid: 56, state: 64, instance: 72, uptime_ns: 80, ticks: 88,
         rate_hz: 96, counters: 104,
     });

@@ -126,7 +126,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let budget_ns = cfg.deadline_budget_us * 1000;
     let mut rx = [0u8; 2048];
     let mut tx = [0u8; CMD_SIZE];
-    let mut counters = [0u64; 8];
+    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
     let mut last_q: Option<[f64; 7]> = None;
     let mut last_error_report = 0u64;
 

@@ -266,7 +266,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
 
         let c = session.counters();
-        let mut counters = [0u64; 8];
+        let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
         counters[rc::MEASUREMENTS] = c.measurements;
         counters[rc::ANSWERS_OK] = c.answers_ok;
         counters[rc::LATE] = c.late;

@@ -231,7 +231,11 @@ fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
                     )
                     .into());
                 }
-                heartbeat.maybe_send(process_state::STARTING, 0, [0; 8])?;
+                heartbeat.maybe_send(
+                    process_state::STARTING,
+                    0,
+                    [0; ipc_types::HEARTBEAT_COUNTERS],
+                )?;
                 waitset
                     .wait_and_process_once_with_timeout(
                         |_| iceoryx2::prelude::CallbackProgression::Continue,
@@ -291,11 +295,12 @@ fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
             }
         }
         let exited = children.len() as u64 - running;
-        if let Err(e) = heartbeat.maybe_send(
-            process_state::RUNNING,
-            ticks,
-            [running, exited, 0, 0, 0, 0, 0, 0],
-        ) {
+        if let Err(e) = heartbeat.maybe_send(process_state::RUNNING, ticks, {
+            let mut c = [0; ipc_types::HEARTBEAT_COUNTERS];
+            c[0] = running;
+            c[1] = exited;
+            c
+        }) {
             error = Some(e.into());
             return iceoryx2::prelude::CallbackProgression::Stop;
         }
@@ -306,7 +311,11 @@ fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
     }
 
     println!("teleimp up: stopping the graph");
-    heartbeat.send_now(process_state::STOPPING, ticks, [0; 8])?;
+    heartbeat.send_now(
+        process_state::STOPPING,
+        ticks,
+        [0; ipc_types::HEARTBEAT_COUNTERS],
+    )?;
     stop(&mut children, stop_timeout);
     Ok(())
 }

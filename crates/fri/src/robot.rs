@@ -7,7 +7,7 @@
 //! measurement is due; otherwise it is a miss. A miss whose answer arrives later is "late",
 //! one whose answer never arrives is "missing".
 
-use crate::{Command, Quality, State};
+use crate::{flags, Command, ControlMode, Quality, State};
 
 /// When quality rises and falls, and when command mode starts and stops.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,8 +123,29 @@ pub enum Transition {
     DroppedToMonitor(Quality),
 }
 
+/// The cmdFlags a command must carry in each control mode (more are allowed: additional
+/// torque in joint impedance, additional wrench in Cartesian impedance).
+pub fn required_flags(mode: ControlMode) -> u32 {
+    match mode {
+        ControlMode::Position | ControlMode::Other => flags::JNTPOS,
+        ControlMode::JntImp => flags::JNTPOS | flags::JNTSTIFF | flags::JNTDAMP,
+        ControlMode::CartImp => flags::CARTPOS | flags::CARTSTIFF | flags::CARTDAMP,
+    }
+}
+
+/// What became of a request to change the control mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeRequest {
+    Changed,
+    AlreadyActive,
+    /// FRI changes the control mode only in monitor mode.
+    RefusedInCommandMode,
+}
+
 pub struct RobotSession {
     thresholds: QualityThresholds,
+    mode: ControlMode,
+    mode_refusals: u64,
     /// Ring of the last `window` cycles, true = miss.
     ring: Vec<bool>,
     ring_pos: usize,
@@ -149,6 +170,8 @@ impl RobotSession {
             ring_pos: 0,
             misses_in_window: window,
             state: State::Monitor,
+            mode: ControlMode::Position,
+            mode_refusals: 0,
             perfect_cycles: 0,
             send_seq: 0,
             answered: false,
@@ -166,6 +189,29 @@ impl RobotSession {
     pub fn counters(&self) -> Counters {
         self.counters
     }
+    pub fn control_mode(&self) -> ControlMode {
+        self.mode
+    }
+    /// Mode change requests refused so far (made in command mode).
+    pub fn mode_refusals(&self) -> u64 {
+        self.mode_refusals
+    }
+
+    /// Asks for another control mode, as the KRL program would (friStop, set the mode,
+    /// friStart): only in monitor mode.
+    pub fn request_mode(&mut self, mode: ControlMode) -> ModeRequest {
+        if mode == self.mode {
+            ModeRequest::AlreadyActive
+        } else if self.state == State::Command {
+            self.mode_refusals += 1;
+            ModeRequest::RefusedInCommandMode
+        } else {
+            self.mode = mode;
+            self.perfect_cycles = 0;
+            ModeRequest::Changed
+        }
+    }
+
     /// Fraction of missed cycles in the window.
     pub fn miss_rate(&self) -> f32 {
         self.misses_in_window as f32 / self.ring.len() as f32
@@ -374,6 +420,27 @@ mod tests {
             good_cycle(&mut s);
         }
         assert_eq!(s.state(), State::Command);
+    }
+
+    #[test]
+    fn mode_changes_only_in_monitor_mode() {
+        let mut s = RobotSession::new(thresholds());
+        assert_eq!(s.request_mode(ControlMode::JntImp), ModeRequest::Changed);
+        assert_eq!(
+            s.request_mode(ControlMode::JntImp),
+            ModeRequest::AlreadyActive
+        );
+        while s.state() != State::Command {
+            good_cycle(&mut s);
+        }
+        assert_eq!(
+            s.request_mode(ControlMode::CartImp),
+            ModeRequest::RefusedInCommandMode
+        );
+        assert_eq!(s.control_mode(), ControlMode::JntImp);
+        assert_eq!(s.mode_refusals(), 1);
+        assert_eq!(required_flags(ControlMode::JntImp), 0x31);
+        assert_eq!(required_flags(ControlMode::CartImp), 0x3100);
     }
 
     #[test]

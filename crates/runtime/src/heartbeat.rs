@@ -42,7 +42,7 @@ impl HeartbeatSender {
         &mut self,
         state: u64,
         ticks: u64,
-        counters: [u64; 8],
+        counters: [u64; ipc_types::HEARTBEAT_COUNTERS],
     ) -> Result<bool, IceoryxError> {
         let now = monotonic_ns();
         if self.last_ns != 0 && now.saturating_sub(self.last_ns) < PERIOD_NS {
@@ -57,7 +57,7 @@ impl HeartbeatSender {
         &mut self,
         state: u64,
         ticks: u64,
-        counters: [u64; 8],
+        counters: [u64; ipc_types::HEARTBEAT_COUNTERS],
     ) -> Result<(), IceoryxError> {
         self.send_at(monotonic_ns(), state, ticks, counters)
     }
@@ -67,7 +67,7 @@ impl HeartbeatSender {
         now: u64,
         state: u64,
         ticks: u64,
-        counters: [u64; 8],
+        counters: [u64; ipc_types::HEARTBEAT_COUNTERS],
     ) -> Result<(), IceoryxError> {
         let rate_hz = if self.last_ns == 0 {
             0.0
