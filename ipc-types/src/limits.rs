@@ -30,3 +30,17 @@ pub const VELOCITY: [f64; 7] = [
 pub fn within_position(i: usize, q: f64) -> bool {
     q.is_finite() && q.abs() <= POSITION[i]
 }
+
+/// Highest joint stiffness the controller accepts, Nm/rad.
+pub const JOINT_STIFFNESS: f64 = 5000.0;
+/// Highest Cartesian stiffness accepted: translational N/m, rotational Nm/rad.
+pub const CART_STIFFNESS_LIN: f64 = 5000.0;
+pub const CART_STIFFNESS_ROT: f64 = 300.0;
+/// Damping is a ratio (FRI's normalised damping) within 0..=DAMPING.
+pub const DAMPING: f64 = 1.0;
+/// Cartesian set-point speed limits, m/s and rad/s.
+pub const CART_SPEED: f64 = 1.0;
+pub const CART_ANGULAR_SPEED: f64 = 2.0;
+/// Additional wrench limits (Cartesian impedance), N and Nm.
+pub const ADD_FORCE: f64 = 150.0;
+pub const ADD_TORQUE: f64 = 20.0;

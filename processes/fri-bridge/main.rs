@@ -16,11 +16,12 @@ use ipc_types::services::{
     ROBOT_COMMAND, ROBOT_STATE, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP,
 };
 use ipc_types::{
-    command_flags as cf, control_mode, fri_bridge_counters as bc, monotonic_ns, process_state,
-    JointCommand, JointTarget, LoopTrace, RobotState,
+    command_flags as cf, fri_bridge_counters as bc, monotonic_ns, process_state, JointCommand,
+    JointTarget, LoopTrace, RobotState,
 };
 use serde::Deserialize;
-use teleimp_fri::{flags, Command, Header, Measurement, State, CMD_SIZE};
+use teleimp_fri::robot::required_flags;
+use teleimp_fri::{Command, ControlMode, Header, Measurement, State, CMD_SIZE};
 use teleimp_runtime::{config, shutdown, ProcessArgs, Subscriber};
 
 use ipc_types::limits;
@@ -37,6 +38,28 @@ struct Args {
     /// UDP address to receive measurements on; overrides the configuration.
     #[arg(long)]
     bind: Option<SocketAddr>,
+    /// Robot control mode to ask for (in monitor mode); overrides the configuration.
+    #[arg(long, value_enum)]
+    control_mode: Option<Mode>,
+}
+
+/// The robot's control mode, as the bridge asks for it over the KRL exchange block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+enum Mode {
+    Position,
+    JointImpedance,
+    CartesianImpedance,
+}
+
+impl Mode {
+    fn fri(self) -> ControlMode {
+        match self {
+            Mode::Position => ControlMode::Position,
+            Mode::JointImpedance => ControlMode::JntImp,
+            Mode::CartesianImpedance => ControlMode::CartImp,
+        }
+    }
 }
 
 #[derive(Debug, PartialEq, Deserialize)]
@@ -47,6 +70,13 @@ struct Config {
     deadline_budget_us: u64,
     /// Commands are kept this far inside the position limits, rad.
     position_margin_rad: f64,
+    control_mode: Mode,
+    /// Joint impedance: stiffness (Nm/rad) and damping ratios sent with every command.
+    joint_stiffness: [f64; 7],
+    joint_damping: [f64; 7],
+    /// Cartesian impedance: stiffness (N/m x3, Nm/rad x3) and damping ratios.
+    cart_stiffness: [f64; 6],
+    cart_damping: [f64; 6],
 }
 
 impl Default for Config {
@@ -55,6 +85,11 @@ impl Default for Config {
             bind: "127.0.0.1:49938".parse().unwrap(),
             deadline_budget_us: 400,
             position_margin_rad: 0.01,
+            control_mode: Mode::Position,
+            joint_stiffness: [1000.0; 7],
+            joint_damping: [0.7; 7],
+            cart_stiffness: [2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0],
+            cart_damping: [0.7; 6],
         }
     }
 }
@@ -79,6 +114,44 @@ impl Config {
                 "must be within 0..0.5 rad",
             ));
         }
+        if let Some(i) =
+            (0..7).find(|&i| !(0.0..=limits::JOINT_STIFFNESS).contains(&c.joint_stiffness[i]))
+        {
+            return Err(config::invalid(
+                path,
+                format!("joint_stiffness[{i}]"),
+                format!("must be within 0..={} Nm/rad", limits::JOINT_STIFFNESS),
+            ));
+        }
+        if let Some(i) = (0..6).find(|&i| {
+            let max = if i < 3 {
+                limits::CART_STIFFNESS_LIN
+            } else {
+                limits::CART_STIFFNESS_ROT
+            };
+            !(0.0..=max).contains(&c.cart_stiffness[i])
+        }) {
+            return Err(config::invalid(
+                path,
+                format!("cart_stiffness[{i}]"),
+                "out of the robot's range",
+            ));
+        }
+        let damping_ok = |v: &f64| (0.0..=limits::DAMPING).contains(v);
+        if !c.joint_damping.iter().all(damping_ok) {
+            return Err(config::invalid(
+                path,
+                "joint_damping",
+                "ratios must be within 0..=1",
+            ));
+        }
+        if !c.cart_damping.iter().all(damping_ok) {
+            return Err(config::invalid(
+                path,
+                "cart_damping",
+                "ratios must be within 0..=1",
+            ));
+        }
         Ok(c)
     }
 }
@@ -100,6 +173,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(bind) = args.bind {
         cfg.bind = bind;
     }
+    if let Some(mode) = args.control_mode {
+        cfg.control_mode = mode;
+    }
+    let mode = cfg.control_mode.fri();
     let (ctx, mut heartbeat) = args.common.start("fri-bridge")?;
     let name = ctx.name.clone();
     let state_pub = ctx.publisher::<RobotState>(&ROBOT_STATE)?;
@@ -128,6 +205,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut tx = [0u8; CMD_SIZE];
     let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
     let mut last_q: Option<[f64; 7]> = None;
+    let mut last_cart: Option<[f32; 12]> = None;
     let mut last_error_report = 0u64;
 
     while !shutdown::requested() {
@@ -218,15 +296,31 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         last_q = Some(q_cmd);
 
-        let cmd = Command {
+        // Cartesian set-point: the mirrored frame in monitor mode, then held.
+        let mirrored_cart = compose_3x4(&msr.cmd_cart_pos, &msr.cmd_cart_pos_fri_offset);
+        let cart = if msr.state == State::Command {
+            *last_cart.get_or_insert(mirrored_cart)
+        } else {
+            mirrored_cart
+        };
+        last_cart = (msr.state == State::Command).then_some(cart);
+
+        let mut cmd = Command {
             header: Header {
                 send_seq: msr.header.send_seq,
                 refl_seq: msr.header.send_seq,
             },
-            cmd_flags: flags::JNTPOS,
+            cmd_flags: required_flags(mode),
             jnt_pos: q_cmd.map(|v| v as f32),
+            cart_pos: cart,
+            jnt_stiffness: cfg.joint_stiffness.map(|v| v as f32),
+            jnt_damping: cfg.joint_damping.map(|v| v as f32),
+            cart_stiffness: cfg.cart_stiffness.map(|v| v as f32),
+            cart_damping: cfg.cart_damping.map(|v| v as f32),
             ..Default::default()
         };
+        // Ask the KRL program for the configured mode (it changes only in monitor mode).
+        cmd.krl.int[0] = mode as i32;
         cmd.encode(&mut tx);
         if let Err(e) = socket.send_to(&tx, robot) {
             counters[bc::SEND_ERRORS] += 1;
@@ -240,8 +334,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let mut command = JointCommand {
             fri_seq: msr.header.send_seq as u64,
             flags: cmd.cmd_flags as u64,
-            mode: control_mode::POSITION,
+            mode: mode as u64,
             q: q_cmd,
+            stiffness: if mode == ControlMode::JntImp {
+                cfg.joint_stiffness
+            } else {
+                [0.0; 7]
+            },
+            damping: if mode == ControlMode::JntImp {
+                cfg.joint_damping
+            } else {
+                [0.0; 7]
+            },
             safety: safety | mode_flags,
             ..Default::default()
         };
@@ -296,6 +400,18 @@ fn check_command(desired: &[f64; 7], previous: &[f64; 7], dt: f64, margin: f64) 
         }
     }
     (q, safety)
+}
+
+/// a * b of two 3x4 row-major frames (FRI's cmdCartPos and its FRI offset).
+fn compose_3x4(a: &[f32; 12], b: &[f32; 12]) -> [f32; 12] {
+    core::array::from_fn(|i| {
+        let (r, c) = (i / 4, i % 4);
+        let mut v: f32 = (0..3).map(|k| a[r * 4 + k] * b[k * 4 + c]).sum();
+        if c == 3 {
+            v += a[r * 4 + 3];
+        }
+        v
+    })
 }
 
 /// The measurement in teleimp's conventions (wrench and Jacobian rows x y z rx ry rz).
@@ -374,6 +490,19 @@ mod tests {
             assert!((near[i] - q[i] - limits::VELOCITY[i] * 0.001).abs() < 1e-12);
         }
         assert_ne!(safety & cf::POSITION_CLAMPED, 0);
+    }
+
+    #[test]
+    fn frames_compose() {
+        let id = teleimp_fri::IDENTITY_FRAME;
+        let shift = [1.0, 0.0, 0.0, 0.5, 0.0, 1.0, 0.0, -0.25, 0.0, 0.0, 1.0, 2.0];
+        // 90 degrees about z.
+        let turn = [0.0, -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        assert_eq!(compose_3x4(&id, &shift), shift);
+        assert_eq!(compose_3x4(&shift, &id), shift);
+        let ts = compose_3x4(&turn, &shift);
+        assert_eq!([ts[3], ts[7], ts[11]], [0.25, 0.5, 2.0]);
+        assert_eq!(&ts[..3], &[0.0, -1.0, 0.0]);
     }
 
     #[test]

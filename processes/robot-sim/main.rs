@@ -4,8 +4,10 @@
 //! remote and waits for the answer until the next measurement is due, exactly like the
 //! real controller. Answers in time raise FRI quality; when quality is PERFECT long enough
 //! the simulated KRL program starts command mode, and poor quality or a limit violation
-//! drops it back to monitor mode (teleimp_fri::robot). For now the robot is a joint
-//! position servo: it follows jntPos within its velocity limits.
+//! drops it back to monitor mode (teleimp_fri::robot). The robot is the rigid-body model
+//! of the LWR 4+ under KUKA's control laws (position, joint impedance, Cartesian impedance,
+//! teleimp_sim::kuka) in the peg-in-hole scenario; control modes are asked for over the KRL
+//! exchange block (intData[0]) and change only in monitor mode.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsFd;
@@ -15,11 +17,12 @@ use std::time::Duration;
 use clap::Parser;
 use ipc_types::{monotonic_ns, process_state, robot_sim_counters as rc};
 use serde::Deserialize;
-use teleimp_fri::robot::{Answer, QualityThresholds, RobotSession, Transition};
-use teleimp_fri::{flags, ControlMode, Measurement, Quality, State, MSR_SIZE};
+use teleimp_fri::robot::{QualityThresholds, Transition};
+use teleimp_fri::{Measurement, Quality, MSR_SIZE};
+use teleimp_robot_model::Payload;
 use teleimp_runtime::{config, shutdown, ProcessArgs};
-
-use ipc_types::limits;
+use teleimp_sim::kuka::{Event, KrlDefaults, Kuka};
+use teleimp_sim::{PegInHole, RobotSim, Scenario, SimConfig};
 
 /// robot-sim: a simulated KUKA LWR 4+ speaking FRI v1 on loopback.
 #[derive(Parser, Debug)]
@@ -46,7 +49,38 @@ struct Config {
     period_s: f64,
     /// Initial joint positions, rad.
     initial_q: [f64; 7],
+    /// Scenario file (relative to the working directory); the built-in peg-in-hole
+    /// scenario (configs/scenarios/peg_in_hole.toml) when absent.
+    scenario: Option<PathBuf>,
+    /// RK4 substeps per cycle.
+    substeps: u32,
+    /// Payload on the flange: mass (kg) and its position in the flange frame (m).
+    payload_mass: f64,
+    payload_com: [f64; 3],
     quality: QualityConfig,
+    krl: KrlConfig,
+}
+
+/// The gains the simulated KRL program holds the robot with in monitor mode.
+#[derive(Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct KrlConfig {
+    joint_stiffness: [f64; 7],
+    joint_damping: [f64; 7],
+    cart_stiffness: [f64; 6],
+    cart_damping: [f64; 6],
+}
+
+impl Default for KrlConfig {
+    fn default() -> Self {
+        let d = KrlDefaults::default();
+        Self {
+            joint_stiffness: d.joint_stiffness.into(),
+            joint_damping: d.joint_damping.into(),
+            cart_stiffness: d.cart_stiffness.into(),
+            cart_damping: d.cart_damping.into(),
+        }
+    }
 }
 
 #[derive(Debug, PartialEq, Deserialize)]
@@ -67,8 +101,14 @@ impl Default for Config {
             remote: "127.0.0.1:49938".parse().unwrap(),
             bind: "127.0.0.1:0".parse().unwrap(),
             period_s: 0.001,
-            initial_q: [0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0],
+            // Flange pointing down, the peg's tip 5 cm above the hole.
+            initial_q: [0.0, -0.4806, 0.0, 1.4496, 0.0, -1.2113, 0.0],
+            scenario: None,
+            substeps: SimConfig::default().substeps,
+            payload_mass: 1.0,
+            payload_com: [0.0, 0.0, 0.06],
             quality: QualityConfig::default(),
+            krl: KrlConfig::default(),
         }
     }
 }
@@ -100,7 +140,7 @@ impl Config {
                 "must be within 0.0005..=0.1 s",
             ));
         }
-        if let Some(i) = (0..7).find(|&i| !limits::within_position(i, c.initial_q[i])) {
+        if let Some(i) = (0..7).find(|&i| !ipc_types::limits::within_position(i, c.initial_q[i])) {
             return Err(config::invalid(
                 path,
                 format!("initial_q[{i}]"),
@@ -110,7 +150,65 @@ impl Config {
         c.thresholds()
             .and_then(|t| t.validate())
             .map_err(|e| config::invalid(path, "quality", e))?;
+        if !(1..=64).contains(&c.substeps) {
+            return Err(config::invalid(path, "substeps", "must be within 1..=64"));
+        }
+        if !(c.payload_mass >= 0.0 && c.payload_mass <= 10.0) {
+            return Err(config::invalid(
+                path,
+                "payload_mass",
+                "must be within 0..=10 kg",
+            ));
+        }
+        if !c.payload_com.iter().all(|v| v.is_finite() && v.abs() < 1.0) {
+            return Err(config::invalid(
+                path,
+                "payload_com",
+                "must be finite and within 1 m",
+            ));
+        }
+        let k = &c.krl;
+        if !k.joint_stiffness.iter().all(|v| (0.0..=5000.0).contains(v)) {
+            return Err(config::invalid(
+                path,
+                "krl.joint_stiffness",
+                "must be within 0..=5000 Nm/rad",
+            ));
+        }
+        if !k
+            .joint_damping
+            .iter()
+            .chain(&k.cart_damping)
+            .all(|v| (0.0..=1.0).contains(v))
+        {
+            return Err(config::invalid(
+                path,
+                "krl",
+                "damping ratios must be within 0..=1",
+            ));
+        }
+        if !k.cart_stiffness.iter().all(|v| (0.0..=5000.0).contains(v)) {
+            return Err(config::invalid(
+                path,
+                "krl.cart_stiffness",
+                "must be within 0..=5000",
+            ));
+        }
         Ok(c)
+    }
+
+    /// The scenario: the file named in the configuration, or the built-in one.
+    fn scenario(&self) -> Result<Scenario, config::ConfigError> {
+        let (s, file): (Scenario, PathBuf) = match &self.scenario {
+            Some(p) => (config::load(p)?, p.clone()),
+            None => {
+                let file = PathBuf::from("<built-in configs/scenarios/peg_in_hole.toml>");
+                (config::parse(teleimp_sim::PEG_IN_HOLE_TOML, &file)?, file)
+            }
+        };
+        s.validate()
+            .map_err(|(key, reason)| config::invalid(&file, key, reason))?;
+        Ok(s)
     }
 
     fn thresholds(&self) -> Result<QualityThresholds, String> {
@@ -148,9 +246,37 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (ctx, mut heartbeat) = args.common.start("robot-sim")?;
     let name = ctx.name.clone();
 
+    let scenario = cfg.scenario()?;
+    let mut model = teleimp_robot_model::lwr4plus();
+    model.set_payload(Payload {
+        mass: cfg.payload_mass,
+        com: cfg.payload_com.into(),
+    });
+    let sim = RobotSim::new(
+        model,
+        SimConfig {
+            substeps: cfg.substeps,
+            ..Default::default()
+        },
+        cfg.initial_q.into(),
+    );
+    let k = &cfg.krl;
+    let krl = KrlDefaults {
+        joint_stiffness: k.joint_stiffness.into(),
+        joint_damping: k.joint_damping.into(),
+        cart_stiffness: k.cart_stiffness.into(),
+        cart_damping: k.cart_damping.into(),
+    };
+    let mut robot = Kuka::new(
+        sim,
+        PegInHole::new(scenario),
+        cfg.thresholds()?,
+        krl,
+        cfg.period_s,
+    );
+
     let socket = UdpSocket::bind(cfg.bind)?;
     socket.set_nonblocking(true)?;
-    let mut session = RobotSession::new(cfg.thresholds()?);
     let period_ns = (cfg.period_s * 1e9).round() as u64;
     println!(
         "{name}: FRI measurements every {:.1} ms from {} to {}",
@@ -159,38 +285,21 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         cfg.remote
     );
 
-    let mut q = cfg.initial_q;
-    // KRL-side commanded position (cmdJntPos) and the FRI target on top of it.
-    let mut q_krl = q;
-    let mut q_target = q;
     let mut msr = Measurement {
         desired_msr_sample_time: cfg.period_s as f32,
         desired_cmd_sample_time: cfg.period_s as f32,
         power: 0x7f,
-        control: ControlMode::Position,
         ..Default::default()
     };
     let mut tx = [0u8; MSR_SIZE];
     let mut rx = [0u8; 2048];
     let started = monotonic_ns();
     let mut deadline = started + period_ns;
-    let mut overruns = 0u64;
+    let (mut overruns, mut sim_faults) = (0u64, 0u64);
 
     while !shutdown::requested() {
         let send_ns = monotonic_ns();
-        msr.header.send_seq = session.begin_cycle();
-        msr.header.refl_seq = 0;
-        msr.timestamp = ((send_ns - started) as f64 * 1e-9) as f32;
-        msr.state = session.state();
-        msr.quality = session.quality();
-        msr.miss_rate = session.miss_rate();
-        msr.answer_rate = 1.0 - msr.miss_rate;
-        msr.miss_counter = session.counters().misses as u32;
-        for i in 0..7 {
-            msr.msr_jnt_pos[i] = q[i] as f32;
-            msr.cmd_jnt_pos[i] = q_krl[i] as f32;
-            msr.cmd_jnt_pos_fri_offset[i] = (q_target[i] - q_krl[i]) as f32;
-        }
+        robot.begin_cycle(&mut msr, (send_ns - started) as f64 * 1e-9);
         msr.encode(&mut tx);
         if let Err(e) = socket.send_to(&tx, cfg.remote) {
             eprintln!("{name}: cannot send the measurement: {e}");
@@ -213,39 +322,28 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 Err(e) if teleimp_runtime::is_transient(&e) => continue,
                 Err(e) => return Err(e.into()),
             };
-            match session.on_datagram(&rx[..n]) {
-                Answer::InTime(cmd) if session.state() == State::Command => {
-                    let dt = cfg.period_s;
-                    let step_ok = (0..7).all(|i| {
-                        let p = cmd.jnt_pos[i] as f64;
-                        limits::within_position(i, p)
-                            && (p - q_target[i]).abs() <= limits::VELOCITY[i] * dt * 1.05
-                    });
-                    if cmd.cmd_flags & flags::JNTPOS == 0 || !step_ok {
-                        session.limit_stop();
-                        q_target = q;
-                        q_krl = q;
-                        println!("{name}: limit violation or missing JNTPOS, robot stopped, monitor mode");
-                    } else {
-                        q_target = cmd.jnt_pos.map(f64::from);
-                    }
+            match robot.on_datagram(&rx[..n]) {
+                Event::ModeChanged(mode) => println!("{name}: control mode {mode:?}"),
+                Event::ModeRefused(mode) => {
+                    println!("{name}: refused a change to {mode:?}: only in monitor mode")
                 }
-                Answer::Invalid(e) if session.counters().bad_answers <= 5 => {
-                    eprintln!("{name}: ignored answer: {e}");
+                Event::Stopped(why) => println!("{name}: {why}: robot stopped, monitor mode"),
+                Event::Invalid(e) if robot.session().counters().bad_answers <= 5 => {
+                    eprintln!("{name}: ignored answer: {e}")
                 }
                 _ => {}
             }
         }
 
-        match session.end_cycle() {
-            Transition::EnteredCommand => {
-                q_krl = q;
-                q_target = q;
-                println!("{name}: command mode (quality {:?})", session.quality());
-            }
+        let (transition, fault) = robot.end_cycle();
+        let session = robot.session();
+        match transition {
+            Transition::EnteredCommand => println!(
+                "{name}: command mode, {:?} control (quality {:?})",
+                session.control_mode(),
+                session.quality()
+            ),
             Transition::DroppedToMonitor(quality) => {
-                q_target = q;
-                q_krl = q;
                 let c = session.counters();
                 println!(
                     "{name}: quality {quality:?}, robot stopped, monitor mode ({} missing, {} late answers so far)",
@@ -255,14 +353,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             }
             Transition::None => {}
         }
-        if session.state() != State::Command {
-            q_target = q;
-            q_krl = q;
-        }
-        // Position servo: follow the target within the velocity limits.
-        for i in 0..7 {
-            let max_step = limits::VELOCITY[i] * cfg.period_s;
-            q[i] += (q_target[i] - q[i]).clamp(-max_step, max_step);
+        if fault {
+            sim_faults += 1;
+            eprintln!("{name}: the simulation became non-finite: state reset, robot stopped");
         }
 
         let c = session.counters();
@@ -275,6 +368,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         counters[rc::FRI_STATE] = session.state() as u64;
         counters[rc::FRI_QUALITY] = session.quality() as u64;
         counters[rc::LIMIT_STOPS] = c.limit_stops;
+        counters[rc::CONTROL_MODE] = session.control_mode() as u64;
+        counters[rc::MODE_REFUSALS] = session.mode_refusals();
+        counters[rc::SIM_FAULTS] = sim_faults;
         heartbeat.maybe_send(process_state::RUNNING, c.measurements, counters)?;
 
         deadline += period_ns;
@@ -286,7 +382,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             deadline = now + period_ns;
         }
     }
-    let c = session.counters();
+    let c = robot.session().counters();
     println!(
         "{name}: stopped after {} measurements: {} answered in time, {} late, {} missing, {} bad, {} overruns",
         c.measurements, c.answers_ok, c.late, c.missing(), c.bad_answers, overruns

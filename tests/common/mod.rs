@@ -58,8 +58,10 @@ impl Drop for TempDir {
     }
 }
 
-/// Writes the simulated graph (fri-bridge, robot-sim) on `port` into `dir`.
-pub fn write_sim_graph(dir: &Path, port: u16) -> PathBuf {
+/// Writes the simulated graph (fri-bridge with `bridge_args`, robot-sim) on `port` into
+/// `dir`.
+pub fn write_sim_graph(dir: &Path, port: u16, bridge_args: &[&str]) -> PathBuf {
+    let extra: String = bridge_args.iter().map(|a| format!(", \"{a}\"")).collect();
     let text = format!(
         r#"
 [graph]
@@ -69,7 +71,7 @@ startup_timeout_s = 20.0
 [[process]]
 name = "fri-bridge"
 binary = "{FRI_BRIDGE}"
-args = ["--bind", "127.0.0.1:{port}"]
+args = ["--bind", "127.0.0.1:{port}"{extra}]
 
 [[process]]
 name = "robot-sim"
@@ -313,10 +315,15 @@ pub struct SimGraph {
 impl SimGraph {
     /// Starts it and waits until robot-sim is in command mode; returns that heartbeat too.
     pub fn start(tag: &str) -> (Self, Heartbeat) {
+        Self::start_with(tag, &[])
+    }
+
+    /// As [`SimGraph::start`], with extra arguments for fri-bridge.
+    pub fn start_with(tag: &str, bridge_args: &[&str]) -> (Self, Heartbeat) {
         let prefix = unique_prefix(tag);
         let tmp = TempDir::new(&prefix);
         let port = free_udp_port();
-        let graph = write_sim_graph(&tmp.0, port);
+        let graph = write_sim_graph(&tmp.0, port, bridge_args);
         let sup = Supervisor::start(&graph, &prefix);
         let mut obs = Observer::new(&prefix);
         let commanding = obs.wait_for("robot-sim", Duration::from_secs(15), |h| {

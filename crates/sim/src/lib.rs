@@ -8,11 +8,15 @@
 //! - [`PegInHole`]: a hole in a table and a peg on the flange, contact as stiff springs with
 //!   damping and Coulomb friction; its wrench at the flange is what an F/T sensor measures.
 //!
+//! - [`kuka::Kuka`]: the controller side of FRI around the robot: commands per control mode,
+//!   holding in monitor mode, the measurement's fields.
+//!
 //! Pure and deterministic: no clock, no I/O. The robot-sim process drives it over FRI, tests
 //! and experiments drive it directly. Not for the operator (that comes with the sensing
 //! crate work) nor for the controllers under test (crates control).
 
 mod contact;
+pub mod kuka;
 mod robot;
 
 pub use contact::{ContactConfig, HoleConfig, PegConfig, PegInHole, Scenario};
