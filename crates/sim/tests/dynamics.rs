@@ -248,3 +248,38 @@ fn payload_changes_gravity_compensation_consistently() {
     }
     assert!((s.q - V7::from(Q0)).amax() < 1e-9);
 }
+
+#[test]
+fn joint_stops_hold_a_falling_arm_and_torques_stay_limited() {
+    // Motors off, gravity on: the arm falls until its joints rest in their stops.
+    let model = lwr4plus();
+    let upper = model.upper_limits();
+    let lower = model.lower_limits();
+    let mut s = sim(model, V7::from(Q0));
+    let mut stopped = 0u8;
+    for _ in 0..3000 {
+        s.step(DT, &Control::Off, &Nothing);
+        stopped |= s.report().stops;
+        for i in 0..7 {
+            // A stiff stop: a few degrees of overshoot at most.
+            assert!(
+                s.q[i] < upper[i] + 0.1 && s.q[i] > lower[i] - 0.1,
+                "joint {i} went through its stop: {}",
+                s.q[i]
+            );
+        }
+    }
+    assert_ne!(stopped, 0, "no joint reached a stop");
+    // A far position target: the servo saturates at the torque limits.
+    let mut s = sim(lwr4plus(), V7::from(Q0));
+    let far = V7::from(Q0) + V7::repeat(1.0);
+    let effort = s.model.effort_limits();
+    let mut limited = 0u8;
+    for _ in 0..50 {
+        s.step(DT, &Control::Position { q_d: far }, &Nothing);
+        let r = s.report();
+        limited |= r.torque_limited;
+        assert!((0..7).all(|i| r.tau_motor[i].abs() <= effort[i] + 1e-9));
+    }
+    assert_ne!(limited, 0, "no torque limit was reached");
+}
