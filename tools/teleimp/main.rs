@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 
+mod experiment;
 mod graph;
 mod latency;
 mod model;
@@ -28,6 +29,9 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
+    /// The paper's experiments, in process and deterministic (no graph needed).
+    #[command(subcommand)]
+    Experiment(experiment::Experiment),
     /// Start the processes of a graph and supervise them until Ctrl-C or `teleimp down`.
     ///
     /// Without GRAPH, runs the embedded simulated graph (configs/graphs/sim.toml):
@@ -101,6 +105,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         Cmd::Down { timeout } => supervisor::down(&cli.prefix, Duration::from_secs(timeout)),
         Cmd::Status => status::status(&cli.prefix),
+        Cmd::Experiment(e) => experiment::run(e),
         Cmd::Latency { seconds } => {
             if !(seconds > 0.0 && seconds <= 3600.0) {
                 return Err("--seconds must be within 0..=3600".into());

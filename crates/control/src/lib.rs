@@ -1,0 +1,23 @@
+//! The controllers of the paper, as pure functions over the robot model:
+//!
+//! - [`min_effort`]: the minimum-effort null-space controller (eq. 3-5);
+//! - [`cms_cds`]: the common-mode and configuration-dependent stiffness controller
+//!   (eq. 6-15) and its CMS-only variant;
+//! - [`switch`]: the priority-based soft switch between them (eq. 16-17);
+//! - [`baseline`]: the original Tele-Impedance Cartesian stiffness law;
+//! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18).
+//!
+//! Variables are named after the paper (k_cms, K_s, J_y, xi); each equation is cited where
+//! it is implemented, with the FIX and CHOICE readings of the design's EQUATIONS.md.
+//! Not for I/O, timing or processes: the solver processes and the experiments call these.
+
+pub mod baseline;
+pub mod cms_cds;
+pub mod filter;
+pub mod min_effort;
+pub mod stiffness;
+pub mod switch;
+
+pub type V7 = nalgebra::SVector<f64, 7>;
+pub type M7 = nalgebra::SMatrix<f64, 7, 7>;
+pub type M6 = nalgebra::Matrix6<f64>;

@@ -1,0 +1,267 @@
+//! The controllers against finite differences and against their promises: min-effort
+//! descends C_g with the flange held, CMS-CDS beats the CMS-only optimum, the safeguards
+//! engage near singularities.
+
+use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, SMatrix, Vector3, Vector6};
+use teleimp_control::cms_cds::*;
+use teleimp_control::min_effort::*;
+use teleimp_control::stiffness::{vect, Vect};
+use teleimp_control::V7;
+use teleimp_robot_model::*;
+
+const EPS: f64 = 1e-6;
+/// Flange down above the hole, with the elbow swung out of the vertical plane.
+const Q_A: [f64; 7] = [0.35, -0.55, -0.5, 1.35, 0.3, -1.15, 0.2];
+
+fn configs() -> Vec<V7> {
+    (0..8)
+        .map(|k| {
+            let t = k as f64;
+            V7::from([
+                0.3 * t.sin(),
+                -0.4 + 0.1 * t.cos(),
+                0.5 * (1.3 * t).sin(),
+                1.2 + 0.2 * t.sin(),
+                0.4 * t.cos(),
+                -1.0 + 0.1 * t,
+                0.2 * t.sin(),
+            ])
+        })
+        .collect()
+}
+
+fn fk(model: &LwrModel, q: &V7) -> LwrData {
+    let mut d = LwrData::default();
+    forward_kinematics(model, &mut d, q);
+    d
+}
+
+fn k_h() -> Matrix6<f64> {
+    // A full SPD target: rotated translational block, 20 Nm/rad rotational (the paper's).
+    let r = Rotation3::from_euler_angles(0.3, -0.4, 0.7);
+    let t = r.matrix()
+        * Matrix3::from_diagonal(&Vector3::new(900.0, 500.0, 1400.0))
+        * r.matrix().transpose();
+    let mut k = Matrix6::identity() * 20.0;
+    k.fixed_view_mut::<3, 3>(0, 0).copy_from(&t);
+    k
+}
+
+#[test]
+fn gradient_of_the_effort_cost_matches_central_differences() {
+    let model = lwr4plus();
+    let w = MinEffortParams::for_model(&model).w;
+    for q in configs() {
+        let d = fk(&model, &q);
+        let g = effort_gradient(
+            &gravity_derivative(&model, &d),
+            &gravity_torque(&model, &d),
+            &w,
+        );
+        for i in 0..7 {
+            let mut qp = q;
+            let mut qm = q;
+            qp[i] += EPS;
+            qm[i] -= EPS;
+            let c = |q: &V7| effort_cost(&gravity_torque(&model, &fk(&model, q)), &w);
+            let fd = (c(&qp) - c(&qm)) / (2.0 * EPS);
+            assert!(
+                (g[i] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
+                "joint {i}: {} vs {fd}",
+                g[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn weighted_pinv_derivative_and_j_qc_match_central_differences() {
+    let model = lwr4plus();
+    let k = 1800.0;
+    for q in configs() {
+        let d = fk(&model, &q);
+        let j = frame_jacobian(&model, &d, model.tip);
+        let k_s = joint_scales(&j, &k_h(), true);
+        let w = weighted(&j, &k_s).unwrap();
+        let p = frame_pose(&model, &d, model.tip).translation.vector;
+        let dj = jacobian_derivatives(&d, 6, &p);
+        let jqc = j_qc(&dj, &w, k);
+        for i in 0..7 {
+            let at = |dq: f64| {
+                let mut q2 = q;
+                q2[i] += dq;
+                let d2 = fk(&model, &q2);
+                weighted(&frame_jacobian(&model, &d2, model.tip), &k_s).unwrap()
+            };
+            let (wp, wm) = (at(EPS), at(-EPS));
+            let fd_pinv = (wp.j_sharp - wm.j_sharp) / (2.0 * EPS);
+            let an = pinv_derivative(&j, &dj[i], &k_s, &w);
+            assert!(
+                (an - fd_pinv).amax() < 1e-6 * (1.0 + fd_pinv.amax()),
+                "dJ#/dq{i}"
+            );
+            let fd_k: Vect = (vect(&realised_stiffness(&wp, k))
+                - vect(&realised_stiffness(&wm, k)))
+                / (2.0 * EPS);
+            let col = jqc.column(i).into_owned();
+            assert!(
+                (col - fd_k).amax() < 1e-6 * (1.0 + fd_k.amax()),
+                "J_qc column {i}"
+            );
+        }
+        // The identity behind eq. 7: (J#)^T K_c J# = (J K_c^-1 J^T)^-1 = k M^-1.
+        let k_c = SMatrix::<f64, 7, 7>::from_diagonal(&(k_s * k));
+        let lhs = w.j_sharp.transpose() * k_c * w.j_sharp;
+        assert!((lhs - realised_stiffness(&w, k)).amax() < 1e-6 * lhs.amax());
+        // ker J.
+        let n = null_vector(&j);
+        assert!((j * n).amax() < 1e-12 && (n.norm() - 1.0).abs() < 1e-12);
+    }
+}
+
+/// Runs `steps` of min-effort from Q_A with the flange held; returns the costs and the
+/// worst position and orientation drift.
+fn min_effort_run(steps: usize) -> (Vec<f64>, f64, f64, V7) {
+    let model = lwr4plus();
+    let mut d = LwrData::default();
+    let p = MinEffortParams::for_model(&model);
+    let mut q = V7::from(Q_A);
+    let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
+    let (mut costs, mut dp, mut dr) = (vec![], 0.0f64, 0.0f64);
+    for _ in 0..steps {
+        let s = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001);
+        costs.push(s.cost);
+        dp = dp.max(s.pose_error.fixed_rows::<3>(0).norm());
+        dr = dr.max(s.pose_error.fixed_rows::<3>(3).norm());
+        q = s.q;
+    }
+    (costs, dp, dr, q)
+}
+
+#[test]
+fn min_effort_descends_monotonically_to_a_stationary_point_with_the_flange_held() {
+    let (costs, dp, dr, q) = min_effort_run(20_000);
+    for w in costs.windows(2) {
+        assert!(w[1] <= w[0] + 1e-12, "C_g rose: {} -> {}", w[0], w[1]);
+    }
+    let (first, last) = (costs[0], *costs.last().unwrap());
+    println!(
+        "C_g {first:.5} -> {last:.5} ({:.1} % less), drift {dp:.2e} m, {dr:.2e} rad",
+        100.0 * (1.0 - last / first)
+    );
+    assert!(last < first * 0.99, "no reduction");
+    assert!(dp < 1e-4 && dr < 1e-3);
+    // Stationary: the projected gradient has vanished.
+    let model = lwr4plus();
+    let d = fk(&model, &q);
+    let p = MinEffortParams::for_model(&model);
+    let g = effort_gradient(
+        &gravity_derivative(&model, &d),
+        &gravity_torque(&model, &d),
+        &p.w,
+    );
+    let (_, null, _) = motion_inverse(
+        &frame_jacobian(&model, &d, model.tip),
+        p.sigma_min,
+        p.dls_lambda,
+    );
+    assert!(
+        (null * g).norm() < 1e-3 * g.norm().max(1e-9),
+        "not stationary: {}",
+        (null * g).norm()
+    );
+}
+
+#[test]
+fn cms_cds_beats_the_cms_only_optimum_for_a_reachable_target() {
+    let model = lwr4plus();
+    let mut d = LwrData::default();
+    let p = CmsCdsParams::default();
+    let q0 = V7::from(Q_A);
+    let x_d = frame_pose(&model, &fk(&model, &q0), model.tip);
+    // A target realisable at another posture of the same flange pose: k* M^-1(q*).
+    let mut q_star = q0;
+    for _ in 0..400 {
+        let j = frame_jacobian(&model, &fk(&model, &q_star), model.tip);
+        q_star += null_vector(&j) * 0.001;
+    }
+    let j0 = frame_jacobian(&model, &fk(&model, &q0), model.tip);
+    let k_s = joint_scales(&j0, &k_h(), true);
+    let j_star = frame_jacobian(&model, &fk(&model, &q_star), model.tip);
+    let target = realised_stiffness(&weighted(&j_star, &k_s).unwrap(), 2000.0);
+
+    let mut state = CmsCdsState::engage(&model, &mut d, &q0, &target, &p).unwrap();
+    state.k_s = k_s;
+    let mut cms = state;
+    let cms_only = cms_only_step(&model, &mut d, &mut cms, &q0, &x_d, &target, &p, 0.001).unwrap();
+    let mut q = q0;
+    let mut last = None;
+    for _ in 0..5000 {
+        let s = cms_cds_step(
+            &model,
+            &mut d,
+            &mut state,
+            &q,
+            &x_d,
+            &target,
+            &Matrix6::zeros(),
+            &p,
+            0.001,
+        )
+        .unwrap();
+        assert!(s.k_cms > 0.0);
+        assert!(!s.frozen);
+        q = s.q;
+        last = Some(s);
+    }
+    let s = last.unwrap();
+    println!(
+        "CMS-only optimum {:.4}, CMS-CDS {:.4}, k_cms {:.1}, pose drift {:.2e} m",
+        cms_only.stiffness_error,
+        s.stiffness_error,
+        s.k_cms,
+        s.pose_error.fixed_rows::<3>(0).norm()
+    );
+    assert!(s.stiffness_error < 0.5 * cms_only.stiffness_error);
+    assert!(s.pose_error.norm() < 1e-4);
+}
+
+#[test]
+fn safeguards_engage_near_singularities() {
+    let model = lwr4plus();
+    let mut d = LwrData::default();
+    let p = CmsCdsParams::default();
+    // Elbow almost straight (q4 ~ 0) and wrist straight: J K_s^-1/2 loses rank.
+    let q = V7::from([0.0, 0.3, 0.0, 0.002, 0.0, 0.001, 0.0]);
+    let x_d: Isometry3<f64> = frame_pose(&model, &fk(&model, &q), model.tip);
+    let mut state = CmsCdsState {
+        k_s: V7::repeat(1.0),
+        k_cms: 500.0,
+        n: V7::zeros(),
+    };
+    match cms_cds_step(
+        &model,
+        &mut d,
+        &mut state,
+        &q,
+        &x_d,
+        &k_h(),
+        &Matrix6::zeros(),
+        &p,
+        0.001,
+    ) {
+        Some(s) => {
+            assert!(s.frozen, "CDS not frozen near the singularity");
+            assert!(s.q.iter().all(|v| v.is_finite()) && s.k_cms >= p.k_min);
+        }
+        None => {} // stretched exactly: the caller holds still
+    }
+    let me = MinEffortParams::for_model(&model);
+    let s = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &me, 0.001);
+    assert!(
+        s.damped,
+        "min-effort did not switch to damped least squares"
+    );
+    let vmax = model.velocity_limits() * me.speed_fraction;
+    assert!((0..7).all(|i| s.qdot[i].abs() <= vmax[i] + 1e-12));
+}
