@@ -312,6 +312,19 @@ pub mod fri_bridge_counters {
     pub const SEND_ERRORS: usize = 5;
 }
 
+/// Meaning of [`Heartbeat::counters`] for the solvers.
+pub mod solver_counters {
+    /// Targets published.
+    pub const STEPS: usize = 0;
+    /// States skipped (non-finite or out-of-limit q_cmd, or a singular step).
+    pub const SKIPPED: usize = 1;
+    /// Compute time of the last step and the worst so far, ns.
+    pub const COMPUTE_NS_LAST: usize = 2;
+    pub const COMPUTE_NS_MAX: usize = 3;
+    /// Steps with CDS frozen near a singularity (cms-cds-solver).
+    pub const FROZEN: usize = 4;
+}
+
 /// Sent at 10 Hz by every process on `system/heartbeat`.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 #[repr(C)]

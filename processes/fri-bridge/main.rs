@@ -13,13 +13,16 @@ use std::time::Duration;
 
 use clap::Parser;
 use ipc_types::services::{
-    ROBOT_COMMAND, ROBOT_STATE, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP,
+    FT, ROBOT_COMMAND, ROBOT_STATE, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP,
 };
 use ipc_types::{
     command_flags as cf, fri_bridge_counters as bc, monotonic_ns, process_state, JointCommand,
-    JointTarget, LoopTrace, RobotState,
+    JointTarget, LoopTrace, RobotState, Wrench,
 };
+use nalgebra::Vector3;
 use serde::Deserialize;
+use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
+use teleimp_control::V7;
 use teleimp_fri::robot::required_flags;
 use teleimp_fri::{Command, ControlMode, Header, Measurement, State, CMD_SIZE};
 use teleimp_runtime::{config, shutdown, ProcessArgs, Subscriber};
@@ -77,6 +80,43 @@ struct Config {
     /// Cartesian impedance: stiffness (N/m x3, Nm/rad x3) and damping ratios.
     cart_stiffness: [f64; 6],
     cart_damping: [f64; 6],
+    /// The soft switch between the solvers (eq. 16-17).
+    switch: SwitchConfig,
+}
+
+#[derive(Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct SwitchConfig {
+    /// Below f_0 the command is q_e exactly, above f_0 + f_c it is q_c exactly, N.
+    f_0: f64,
+    f_c: f64,
+    /// Hysteresis of xi, as a fraction of its range.
+    hysteresis: f64,
+    /// Low-pass cutoff on the force, Hz.
+    cutoff_hz: f64,
+    /// "fri": the robot's estimated external force (estExtTcpFT); "ft": sensors/ft when an
+    /// F/T process publishes, else the robot's.
+    force_source: ForceSource,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum ForceSource {
+    Fri,
+    Ft,
+}
+
+impl Default for SwitchConfig {
+    fn default() -> Self {
+        let d = SwitchParams::default();
+        Self {
+            f_0: d.f_0,
+            f_c: d.f_c,
+            hysteresis: d.hysteresis,
+            cutoff_hz: d.cutoff_hz,
+            force_source: ForceSource::Fri,
+        }
+    }
 }
 
 impl Default for Config {
@@ -90,6 +130,7 @@ impl Default for Config {
             joint_damping: [0.7; 7],
             cart_stiffness: [2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0],
             cart_damping: [0.7; 6],
+            switch: SwitchConfig::default(),
         }
     }
 }
@@ -187,12 +228,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         ctx.subscriber(&SOLVER_CMS_CDS)?,
     ];
     let mut targets: [Option<JointTarget>; 2] = [None; 2];
-    let waitset = ctx.waitset()?;
-    let _guards = solvers
-        .iter()
-        .map(|s| waitset.attach_notification(s))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| format!("cannot attach the solver subscribers to the WaitSet: {e:?}"))?;
+    let ft = ctx.subscriber::<Wrench>(&FT)?;
+    let mut last_ft: Option<Wrench> = None;
+    let mut switch = SoftSwitch::new(SwitchParams {
+        f_0: cfg.switch.f_0,
+        f_c: cfg.switch.f_c,
+        hysteresis: cfg.switch.hysteresis,
+        cutoff_hz: cfg.switch.cutoff_hz,
+        rate_hz: 1000.0,
+    });
+    let solver_fds = solvers.each_ref().map(Subscriber::raw_fd);
 
     let socket = UdpSocket::bind(cfg.bind).map_err(|e| format!("cannot bind {}: {e}", cfg.bind))?;
     // The timeout only bounds how long a shutdown request or a heartbeat waits when no
@@ -237,7 +282,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         // Wait for this tick's solver targets, within the budget.
         let deadline = recv_ns + budget_ns;
         let mut flags_out = 0;
-        let running = solvers.each_ref().map(|s| s.publisher_count() > 0);
+        // Solvers publish only in command mode; in monitor mode the answer mirrors anyway.
+        let commanding = msr.state == State::Command;
+        let running = solvers
+            .each_ref()
+            .map(|s| commanding && s.publisher_count() > 0);
         loop {
             for (s, t) in solvers.iter().zip(targets.iter_mut()) {
                 if let Some(new) = s.latest()? {
@@ -249,12 +298,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             if !pending || now >= deadline {
                 break;
             }
-            waitset
-                .wait_and_process_once_with_timeout(
-                    |_| iceoryx2::prelude::CallbackProgression::Continue,
-                    Duration::from_nanos(deadline - now),
-                )
-                .map_err(|e| format!("WaitSet failed: {e:?}"))?;
+            teleimp_runtime::wait_any_readable(&solver_fds, Duration::from_nanos(deadline - now))?;
         }
         for i in 0..2 {
             if running[i] && !fresh(&targets[i], recv_ns) {
@@ -266,19 +310,49 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         let targets_ns = monotonic_ns();
 
-        // The command: mirror in monitor mode, else the first fresh solver target, else hold.
+        // The interaction force for the soft switch (eq. 16-17), filtered every tick.
+        if let Some(w) = ft.latest()? {
+            last_ft = Some(w);
+        }
+        let force = match (cfg.switch.force_source, last_ft) {
+            (ForceSource::Ft, Some(w)) if ft.publisher_count() > 0 => Vector3::from(w.force),
+            _ => {
+                let f = &msr.est_ext_tcp_ft;
+                Vector3::new(f[0] as f64, f[1] as f64, f[2] as f64)
+            }
+        };
+        let xi = switch.update(&force.map(|v| if v.is_finite() { v } else { 0.0 }));
+
+        // The command: mirror in monitor mode; else q = (1 - xi) q_e + xi q_c from this tick's
+        // targets (one alone if only one came); else hold.
         let mirrored: [f64; 7] =
             core::array::from_fn(|i| (msr.cmd_jnt_pos[i] + msr.cmd_jnt_pos_fri_offset[i]) as f64);
+        let fresh_q = |i: usize| {
+            targets[i]
+                .filter(|t| t.header.origin_ns == recv_ns)
+                .map(|t| V7::from(t.q))
+        };
         let (desired, mode_flags) = if msr.state != State::Command {
             (mirrored, cf::MIRRORED)
-        } else if let Some(t) = targets
-            .iter()
-            .flatten()
-            .find(|t| t.header.origin_ns == recv_ns)
-        {
-            (t.q, 0)
         } else {
-            (last_q.unwrap_or(mirrored), 0)
+            let q = match (fresh_q(0), fresh_q(1)) {
+                (Some(q_e), Some(q_c)) => Some(blend(&q_e, &q_c, xi)),
+                (Some(q), None) | (None, Some(q)) => Some(q),
+                (None, None) => None,
+            };
+            (q.map(Into::into).unwrap_or(last_q.unwrap_or(mirrored)), 0)
+        };
+        // Joint stiffness: K_c = k_cms K_s from this tick's CMS-CDS target, else configured.
+        let stiffness: [f64; 7] = match targets[1].filter(|t| t.header.origin_ns == recv_ns) {
+            Some(t) => core::array::from_fn(|i| {
+                let k = t.joint_stiffness[i];
+                if k.is_finite() {
+                    k.clamp(0.0, limits::JOINT_STIFFNESS)
+                } else {
+                    cfg.joint_stiffness[i]
+                }
+            }),
+            None => cfg.joint_stiffness,
         };
         let dt = if msr.desired_cmd_sample_time.is_finite() && msr.desired_cmd_sample_time > 0.0 {
             msr.desired_cmd_sample_time as f64
@@ -313,7 +387,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             cmd_flags: required_flags(mode),
             jnt_pos: q_cmd.map(|v| v as f32),
             cart_pos: cart,
-            jnt_stiffness: cfg.joint_stiffness.map(|v| v as f32),
+            jnt_stiffness: stiffness.map(|v| v as f32),
             jnt_damping: cfg.joint_damping.map(|v| v as f32),
             cart_stiffness: cfg.cart_stiffness.map(|v| v as f32),
             cart_damping: cfg.cart_damping.map(|v| v as f32),
@@ -337,10 +411,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             mode: mode as u64,
             q: q_cmd,
             stiffness: if mode == ControlMode::JntImp {
-                cfg.joint_stiffness
+                stiffness
             } else {
                 [0.0; 7]
             },
+            xi,
             damping: if mode == ControlMode::JntImp {
                 cfg.joint_damping
             } else {

@@ -101,8 +101,9 @@ impl Default for Config {
             remote: "127.0.0.1:49938".parse().unwrap(),
             bind: "127.0.0.1:0".parse().unwrap(),
             period_s: 0.001,
-            // Flange pointing down, the peg's tip 5 cm above the hole.
-            initial_q: [0.0, -0.4806, 0.0, 1.4496, 0.0, -1.2113, 0.0],
+            // Flange pointing down, the peg's tip 5 cm above the hole, the elbow swung out:
+            // posture A of `teleimp experiment` (its --swivel 2.6).
+            initial_q: [0.7734, -1.1717, -1.6937, 1.4496, 1.1844, -1.7306, -0.7324],
             scenario: None,
             substeps: SimConfig::default().substeps,
             payload_mass: 1.0,

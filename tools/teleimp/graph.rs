@@ -198,7 +198,15 @@ mod tests {
     fn default_graph_parses() {
         let file: GraphFile = config::parse(DEFAULT_GRAPH, Path::new("x")).unwrap();
         let names: Vec<_> = file.process.iter().map(|p| p.name.as_str()).collect();
-        assert_eq!(names, ["fri-bridge", "robot-sim"]);
+        assert_eq!(
+            names,
+            [
+                "fri-bridge",
+                "min-effort-solver",
+                "cms-cds-solver",
+                "robot-sim"
+            ]
+        );
     }
 
     #[test]

@@ -346,6 +346,13 @@ impl<T: Sample> Subscriber<T> {
         Ok(last)
     }
 
+    /// The listener's file descriptor, readable when a sample was announced: for
+    /// `wait_any_readable` with sub-millisecond deadlines.
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        // SAFETY: only the number is read; the descriptor stays owned by the listener.
+        unsafe { self.listener.file_descriptor().native_handle() }
+    }
+
     /// Number of publishers currently connected to the service.
     pub fn publisher_count(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()

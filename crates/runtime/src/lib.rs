@@ -84,17 +84,33 @@ pub fn wait_readable(
     timeout: core::time::Duration,
 ) -> std::io::Result<bool> {
     use std::os::fd::AsRawFd;
-    let mut pfd = libc::pollfd {
-        fd: fd.as_raw_fd(),
+    wait_any_readable(&[fd.as_raw_fd()], timeout)
+}
+
+/// Waits until one of `fds` is readable or `timeout` has passed; true if one is.
+///
+/// For sub-millisecond deadlines on iceoryx2 listeners (see [`Subscriber::raw_fd`]): the
+/// WaitSet rounds its timeouts up to whole milliseconds (epoll), too coarse inside a 1 ms
+/// cycle.
+pub fn wait_any_readable(
+    fds: &[std::os::fd::RawFd],
+    timeout: core::time::Duration,
+) -> std::io::Result<bool> {
+    let mut pfds = [libc::pollfd {
+        fd: -1,
         events: libc::POLLIN,
         revents: 0,
-    };
+    }; 8];
+    let n = fds.len().min(pfds.len());
+    for (p, &fd) in pfds.iter_mut().zip(fds) {
+        p.fd = fd;
+    }
     let ts = libc::timespec {
         tv_sec: timeout.as_secs() as libc::time_t,
         tv_nsec: timeout.subsec_nanos() as libc::c_long,
     };
-    // SAFETY: one pollfd we own, a timespec we own, no signal mask change.
-    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+    // SAFETY: pollfds and a timespec we own, no signal mask change.
+    let rc = unsafe { libc::ppoll(pfds.as_mut_ptr(), n as libc::nfds_t, &ts, core::ptr::null()) };
     match rc {
         -1 => {
             let e = std::io::Error::last_os_error();

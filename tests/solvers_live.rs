@@ -1,0 +1,123 @@
+//! Both solvers on the live graph: robot-sim in joint impedance mode, every tick blended from
+//! this tick's targets, the joint stiffness K_c = k_cms K_s sent to the robot, and the
+//! minimum-effort cost falling while the robot holds its flange.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+use ipc_types::services::{ROBOT_COMMAND, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP};
+use ipc_types::{
+    command_flags as cf, fri_state, robot_sim_counters as rc, JointCommand, JointTarget, LoopTrace,
+};
+use teleimp_runtime::{Context, Subscriber};
+
+fn write_graph(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
+    let text = format!(
+        r#"
+[graph]
+startup_timeout_s = 20.0
+[[process]]
+name = "fri-bridge"
+binary = "{FRI_BRIDGE}"
+args = ["--bind", "127.0.0.1:{port}", "--control-mode", "joint-impedance"]
+[[process]]
+name = "min-effort-solver"
+binary = "{}"
+[[process]]
+name = "cms-cds-solver"
+binary = "{}"
+[[process]]
+name = "robot-sim"
+binary = "{ROBOT_SIM}"
+args = ["--remote", "127.0.0.1:{port}"]
+after = ["fri-bridge"]
+"#,
+        env!("CARGO_BIN_EXE_min-effort-solver"),
+        env!("CARGO_BIN_EXE_cms-cds-solver"),
+    );
+    let path = dir.join("graph.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn solvers_run_every_tick_and_the_bridge_blends_them() {
+    let prefix = unique_prefix("solv");
+    let tmp = TempDir::new(&prefix);
+    let port = free_udp_port();
+    let mut sup = Supervisor::start(&write_graph(&tmp.0, port), &prefix);
+    let mut obs = Observer::new(&prefix);
+    obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
+        h.counters[rc::FRI_STATE] == fri_state::COMMAND && h.counters[rc::CONTROL_MODE] == 3
+    });
+    let ctx =
+        Context::without_signal_handler(&format!("test-solvers-{}", std::process::id()), &prefix)
+            .unwrap();
+    let traces: Subscriber<LoopTrace> = ctx.subscriber(&TRACE_LOOP).unwrap();
+    let commands: Subscriber<JointCommand> = ctx.subscriber(&ROBOT_COMMAND).unwrap();
+    let effort: Subscriber<JointTarget> = ctx.subscriber(&SOLVER_MIN_EFFORT).unwrap();
+    let cms: Subscriber<JointTarget> = ctx.subscriber(&SOLVER_CMS_CDS).unwrap();
+    let (mut ticks, mut missed) = (0u64, 0u64);
+    let mut costs = vec![];
+    let mut last_cms: Option<JointTarget> = None;
+    let mut stiffness_matches = 0u64;
+    let mut cms_targets = std::collections::HashMap::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(20));
+        traces
+            .receive_all(|t| {
+                if t.flags & cf::MIRRORED == 0 {
+                    ticks += 1;
+                    missed += (t.flags & (cf::MISSED_MIN_EFFORT | cf::MISSED_CMS_CDS) != 0) as u64;
+                }
+            })
+            .unwrap();
+        effort.receive_all(|t| costs.push(t.cost)).unwrap();
+        cms.receive_all(|t| {
+            cms_targets.insert(t.header.origin_ns, t.joint_stiffness);
+            last_cms = Some(*t);
+        })
+        .unwrap();
+        commands
+            .receive_all(|c| {
+                if cms_targets.get(&c.header.origin_ns) == Some(&c.stiffness) {
+                    stiffness_matches += 1;
+                }
+            })
+            .unwrap();
+    }
+    let sim = obs.fresh("robot-sim");
+    println!(
+        "{ticks} ticks, {missed} with a solver late; C_g {:.5} -> {:.5}; k_cms {:.1}; {stiffness_matches} commands carried K_c",
+        costs.first().unwrap(),
+        costs.last().unwrap(),
+        last_cms.unwrap().k_cms
+    );
+    assert!(ticks >= 2500, "{ticks}");
+    assert!(
+        (missed as f64) < 0.05 * ticks as f64,
+        "{missed} of {ticks} ticks missed a solver"
+    );
+    assert!(costs.len() as u64 >= ticks * 9 / 10);
+    assert!(
+        costs.last().unwrap() < costs.first().unwrap(),
+        "min-effort did not lower C_g"
+    );
+    assert!(last_cms.unwrap().k_cms > 0.0);
+    assert!(
+        stiffness_matches as f64 > 0.9 * ticks as f64,
+        "K_c not sent: {stiffness_matches}"
+    );
+    assert_eq!(sim.counters[rc::FRI_STATE], fri_state::COMMAND);
+    assert_eq!(sim.counters[rc::LIMIT_STOPS], 0);
+    drop((traces, commands, effort, cms, ctx, obs));
+    assert!(teleimp(&prefix, &["down"]).status.success());
+    assert!(sup
+        .guard
+        .stop(Duration::from_secs(10))
+        .is_some_and(|s| s.success()));
+    sup.wait_for_line("domain released", Duration::from_secs(5));
+}
