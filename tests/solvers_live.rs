@@ -121,3 +121,84 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         .is_some_and(|s| s.success()));
     sup.wait_for_line("domain released", Duration::from_secs(5));
 }
+
+#[test]
+fn the_flange_follows_the_operators_wrist() {
+    use ipc_types::services::{MOCAP, ROBOT_STATE};
+    use ipc_types::{mocap_valid, MocapFrame, RobotState};
+
+    let prefix = unique_prefix("teleop");
+    let tmp = TempDir::new(&prefix);
+    let port = free_udp_port();
+    let mut sup = Supervisor::start(&write_graph(&tmp.0, port), &prefix);
+    let mut obs = Observer::new(&prefix);
+    obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
+        h.counters[rc::FRI_STATE] == fri_state::COMMAND
+    });
+    let ctx =
+        Context::without_signal_handler(&format!("test-mocap-{}", std::process::id()), &prefix)
+            .unwrap();
+    let mocap = ctx.publisher::<MocapFrame>(&MOCAP).unwrap();
+    let states: Subscriber<RobotState> = ctx.subscriber(&ROBOT_STATE).unwrap();
+    let wrist = |x: f64| {
+        let mut f = MocapFrame {
+            valid_mask: mocap_valid::WRIST,
+            ..Default::default()
+        };
+        f.wrist_pose = [
+            1.0,
+            0.0,
+            0.0,
+            0.3 + x,
+            0.0,
+            1.0,
+            0.0,
+            0.1,
+            0.0,
+            0.0,
+            1.0,
+            1.2,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        ];
+        f.header.stamp_ns = ipc_types::monotonic_ns();
+        f
+    };
+    let flange_x = || {
+        let mut x = None;
+        states.receive_all(|s| x = Some(s.pose[3])).unwrap();
+        x
+    };
+    // Engage with the wrist at rest, then move it 2 cm along x over one second (200 Hz).
+    for _ in 0..40 {
+        mocap.send(wrist(0.0)).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let x0 = loop {
+        if let Some(x) = flange_x() {
+            break x;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    for k in 0..=200 {
+        mocap.send(wrist(0.02 * k as f64 / 200.0)).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    for _ in 0..300 {
+        mocap.send(wrist(0.02)).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let x1 = flange_x().unwrap();
+    println!("flange x {x0:.4} -> {x1:.4} m for a 0.0200 m wrist motion");
+    assert!((x1 - x0 - 0.02).abs() < 0.002, "flange moved {} m", x1 - x0);
+    let sim = obs.fresh("robot-sim");
+    assert_eq!(sim.counters[rc::FRI_STATE], fri_state::COMMAND);
+    drop((mocap, states, ctx, obs));
+    assert!(teleimp(&prefix, &["down"]).status.success());
+    assert!(sup
+        .guard
+        .stop(Duration::from_secs(10))
+        .is_some_and(|s| s.success()));
+}

@@ -4,6 +4,8 @@
 //! (estimator/stiffness; without an estimator, the fixed K_h of its configuration), steps
 //! from the robot's last commanded joint vector with the flange held, and publishes q_c,
 //! k_cms, the joint stiffness K_c = k_cms K_s and the stiffness error on solver/cms_cds.
+//! The flange reference is the operator's wrist (sensors/mocap) while motion capture runs,
+//! else the pose held since command mode began.
 //! K_s is computed once, when the robot enters command mode (eq. 6). `variant = "cms-only"`
 //! fits k_cms by least squares without null-space motion.
 
@@ -12,14 +14,15 @@ use std::time::Duration;
 
 use clap::Parser;
 use iceoryx2::prelude::CallbackProgression;
-use ipc_types::services::{ROBOT_STATE, SOLVER_CMS_CDS, STIFFNESS};
+use ipc_types::services::{MOCAP, ROBOT_STATE, SOLVER_CMS_CDS, STIFFNESS};
 use ipc_types::{
-    fri_state, monotonic_ns, process_state, solver_counters as sc, JointTarget, RobotState,
-    StiffnessEstimate,
+    fri_state, mocap_valid, monotonic_ns, process_state, solver_counters as sc, JointTarget,
+    MocapFrame, RobotState, StiffnessEstimate,
 };
 use nalgebra::{Isometry3, Matrix6, Vector3};
 use serde::Deserialize;
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
+use teleimp_control::reference::{ReferenceConfig, TeleopReference};
 use teleimp_control::V7;
 use teleimp_robot_model::{forward_kinematics, frame_pose, lwr4plus, LwrData, Payload};
 use teleimp_runtime::{config, run_waitset, ProcessArgs};
@@ -57,6 +60,8 @@ struct Config {
     payload_mass: f64,
     payload_com: [f64; 3],
     dt: f64,
+    /// The operator's wrist (sensors/mocap) -> desired flange pose.
+    reference: ReferenceConfig,
 }
 
 impl Default for Config {
@@ -83,6 +88,7 @@ impl Default for Config {
             payload_mass: 1.0,
             payload_com: [0.0, 0.0, 0.06],
             dt: 0.001,
+            reference: ReferenceConfig::default(),
         }
     }
 }
@@ -128,6 +134,9 @@ impl Config {
                 "payload must be 0..=10 kg within 1 m",
             ));
         }
+        c.reference
+            .registration()
+            .map_err(|(key, reason)| config::invalid(path, key, reason))?;
         if !(c.dt > 0.0 && c.dt <= 0.01) {
             return Err(config::invalid(path, "dt", "must be within 0..=0.01 s"));
         }
@@ -146,6 +155,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let states = ctx.subscriber::<RobotState>(&ROBOT_STATE)?;
     let estimates = ctx.subscriber::<StiffnessEstimate>(&STIFFNESS)?;
     let targets = ctx.publisher::<JointTarget>(&SOLVER_CMS_CDS)?;
+    let mocap = ctx.subscriber::<MocapFrame>(&MOCAP)?;
+    let mut reference = TeleopReference::new(cfg.reference.registration().map_err(|(_, r)| r)?);
     let waitset = ctx.waitset()?;
     let _guard = waitset
         .attach_notification(&states)
@@ -198,6 +209,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 let q = V7::from(s.q_cmd);
                 if s.fri_state != fri_state::COMMAND {
                     engaged = None;
+                    reference.disengage();
+                    mocap.receive_all(|_| {})?;
                 } else if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i])
                 {
                     counters[sc::SKIPPED] += 1;
@@ -208,13 +221,26 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                         engaged = CmsCdsState::engage(&model, &mut data, &q, &k_h, &params)
                             .map(|st| (st, x));
                     }
+                    // The operator's reference while motion capture runs, else hold.
+                    if let Some((_, anchor)) = &engaged {
+                        mocap.receive_all(|f| {
+                            reference.feed(
+                                &f.wrist_pose,
+                                f.valid_mask & mocap_valid::WRIST != 0,
+                                anchor,
+                            );
+                        })?;
+                    }
                     let t0 = monotonic_ns();
-                    let step = engaged.as_mut().and_then(|(st, x_d)| match cfg.variant {
-                        Variant::CmsCds => cms_cds_step(
-                            &model, &mut data, st, &q, x_d, &k_h, &k_h_dot, &params, cfg.dt,
-                        ),
-                        Variant::CmsOnly => {
-                            cms_only_step(&model, &mut data, st, &q, x_d, &k_h, &params, cfg.dt)
+                    let step = engaged.as_mut().and_then(|(st, anchor)| {
+                        let x_d = &reference.current().unwrap_or(*anchor);
+                        match cfg.variant {
+                            Variant::CmsCds => cms_cds_step(
+                                &model, &mut data, st, &q, x_d, &k_h, &k_h_dot, &params, cfg.dt,
+                            ),
+                            Variant::CmsOnly => {
+                                cms_only_step(&model, &mut data, st, &q, x_d, &k_h, &params, cfg.dt)
+                            }
                         }
                     });
                     let now = monotonic_ns();

@@ -3,21 +3,24 @@
 //! Woken by each robot/state, it steps from the last commanded joint vector (the robot's
 //! q_cmd, so both solvers propose next commands around the same point) and publishes q_e on
 //! solver/min_effort with the state's origin_ns and its compute time. The flange reference
-//! is the pose held since the robot entered command mode (the operator's reference from
-//! sensors/mocap comes with the sensing processes). Nothing is published in monitor mode.
+//! is the operator's wrist from sensors/mocap (teleimp_control::reference, incremental from
+//! the moment command mode began) while motion capture runs, else the pose held since then.
+//! Nothing is published in monitor mode.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
 use iceoryx2::prelude::CallbackProgression;
-use ipc_types::services::{ROBOT_STATE, SOLVER_MIN_EFFORT};
+use ipc_types::services::{MOCAP, ROBOT_STATE, SOLVER_MIN_EFFORT};
 use ipc_types::{
-    fri_state, monotonic_ns, process_state, solver_counters as sc, JointTarget, RobotState,
+    fri_state, mocap_valid, monotonic_ns, process_state, solver_counters as sc, JointTarget,
+    MocapFrame, RobotState,
 };
 use nalgebra::{Isometry3, Vector3, Vector6};
 use serde::Deserialize;
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
+use teleimp_control::reference::{ReferenceConfig, TeleopReference};
 use teleimp_control::V7;
 use teleimp_robot_model::{forward_kinematics, frame_pose, lwr4plus, LwrData, Payload};
 use teleimp_runtime::{config, run_waitset, ProcessArgs};
@@ -47,6 +50,8 @@ struct Config {
     payload_com: [f64; 3],
     /// Control period, s (the FRI cycle).
     dt: f64,
+    /// The operator's wrist (sensors/mocap) -> desired flange pose.
+    reference: ReferenceConfig,
 }
 
 impl Default for Config {
@@ -58,6 +63,7 @@ impl Default for Config {
             payload_mass: 1.0,
             payload_com: [0.0, 0.0, 0.06],
             dt: 0.001,
+            reference: ReferenceConfig::default(),
         }
     }
 }
@@ -92,6 +98,9 @@ impl Config {
                 "payload must be 0..=10 kg within 1 m",
             ));
         }
+        c.reference
+            .registration()
+            .map_err(|(key, reason)| config::invalid(path, key, reason))?;
         if !(c.dt > 0.0 && c.dt <= 0.01) {
             return Err(config::invalid(path, "dt", "must be within 0..=0.01 s"));
         }
@@ -109,6 +118,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (ctx, mut heartbeat) = args.common.start("min-effort-solver")?;
     let states = ctx.subscriber::<RobotState>(&ROBOT_STATE)?;
     let targets = ctx.publisher::<JointTarget>(&SOLVER_MIN_EFFORT)?;
+    let mocap = ctx.subscriber::<MocapFrame>(&MOCAP)?;
+    let mut reference = TeleopReference::new(cfg.reference.registration().map_err(|(_, r)| r)?);
     let waitset = ctx.waitset()?;
     let _guard = waitset
         .attach_notification(&states)
@@ -141,15 +152,26 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 ticks += 1;
                 if s.fri_state != fri_state::COMMAND {
                     x_hold = None;
+                    reference.disengage();
+                    mocap.receive_all(|_| {})?;
                 } else {
                     let q = V7::from(s.q_cmd);
                     if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
                         counters[sc::SKIPPED] += 1;
                     } else {
-                        let x_d = *x_hold.get_or_insert_with(|| {
+                        let anchor = *x_hold.get_or_insert_with(|| {
                             forward_kinematics(&model, &mut data, &q);
                             frame_pose(&model, &data, model.tip)
                         });
+                        // The operator's reference while motion capture runs, else hold.
+                        mocap.receive_all(|f| {
+                            reference.feed(
+                                &f.wrist_pose,
+                                f.valid_mask & mocap_valid::WRIST != 0,
+                                &anchor,
+                            );
+                        })?;
+                        let x_d = reference.current().unwrap_or(anchor);
                         let t0 = monotonic_ns();
                         let step = min_effort_step(
                             &model,

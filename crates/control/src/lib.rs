@@ -5,7 +5,8 @@
 //!   (eq. 6-15) and its CMS-only variant;
 //! - [`switch`]: the priority-based soft switch between them (eq. 16-17);
 //! - [`baseline`]: the original Tele-Impedance Cartesian stiffness law;
-//! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18).
+//! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18);
+//! - [`reference`]: the operator's wrist pose mapped to the desired flange pose.
 //!
 //! Variables are named after the paper (k_cms, K_s, J_y, xi); each equation is cited where
 //! it is implemented, with the FIX and CHOICE readings of the design's EQUATIONS.md.
@@ -15,6 +16,7 @@ pub mod baseline;
 pub mod cms_cds;
 pub mod filter;
 pub mod min_effort;
+pub mod reference;
 pub mod stiffness;
 pub mod switch;
 
