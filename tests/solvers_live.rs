@@ -202,3 +202,65 @@ fn the_flange_follows_the_operators_wrist() {
         .stop(Duration::from_secs(10))
         .is_some_and(|s| s.success()));
 }
+
+#[test]
+fn the_cartesian_baseline_holds_the_robot_over_the_additional_torque() {
+    let (mut g, _) = SimGraph::start_with(
+        "cart",
+        &[
+            "--control-mode",
+            "joint-impedance",
+            "--controller",
+            "cartesian",
+        ],
+    );
+    let ctx =
+        Context::without_signal_handler(&format!("test-cart-{}", std::process::id()), &g.prefix)
+            .unwrap();
+    let commands: Subscriber<JointCommand> = ctx.subscriber(&ROBOT_COMMAND).unwrap();
+    let states: Subscriber<ipc_types::RobotState> =
+        ctx.subscriber(&ipc_types::services::ROBOT_STATE).unwrap();
+    let (mut n, mut with_torque, mut zero_stiffness) = (0u64, 0u64, 0u64);
+    let (mut p_first, mut p_last) = (None, None);
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(20));
+        commands
+            .receive_all(|c| {
+                if c.safety & cf::MIRRORED == 0 {
+                    n += 1;
+                    // FRI's JNTTRQ flag: the additional torque is commanded (it is ~0 while the
+                    // flange sits at its reference; the stiffness it realises is tested in
+                    // crates/control/tests/baseline.rs).
+                    with_torque += (c.flags & 0x0004 != 0
+                        && c.add_torque.iter().all(|t| t.is_finite()))
+                        as u64;
+                    zero_stiffness += (c.stiffness == [0.0; 7]) as u64;
+                }
+            })
+            .unwrap();
+        states
+            .receive_all(|s| {
+                let p = [s.pose[3], s.pose[7], s.pose[11]];
+                p_first.get_or_insert(p);
+                p_last = Some(p);
+            })
+            .unwrap();
+    }
+    let sim = g.obs().fresh("robot-sim");
+    let drift = p_first
+        .zip(p_last)
+        .map(|(a, b)| (0..3).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max))
+        .unwrap();
+    println!(
+        "cartesian: {n} commands, {with_torque} with additional torque, flange drift {drift:.2e} m"
+    );
+    assert!(n >= 1500 && zero_stiffness == n);
+    assert!(with_torque as f64 > 0.9 * n as f64);
+    assert!(drift < 2e-3, "the flange drifted {drift} m");
+    assert_eq!(sim.counters[rc::FRI_STATE], fri_state::COMMAND);
+    assert_eq!(sim.counters[rc::CONTROL_MODE], 3);
+    assert_eq!(sim.counters[rc::LIMIT_STOPS], 0);
+    drop((commands, states, ctx));
+    g.down();
+}

@@ -23,6 +23,7 @@ use nalgebra::{Isometry3, Matrix6, Vector3};
 use serde::Deserialize;
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
 use teleimp_control::reference::{ReferenceConfig, TeleopReference};
+use teleimp_control::stiffness::spd_6x6 as spd;
 use teleimp_control::V7;
 use teleimp_robot_model::{forward_kinematics, frame_pose, lwr4plus, LwrData, Payload};
 use teleimp_runtime::{config, run_waitset, ProcessArgs};
@@ -91,14 +92,6 @@ impl Default for Config {
             reference: ReferenceConfig::default(),
         }
     }
-}
-
-/// A usable stiffness target: finite, symmetric, positive definite.
-fn spd(k: &[f64; 36]) -> Option<Matrix6<f64>> {
-    let m = Matrix6::from_row_slice(k);
-    (m.iter().all(|v| v.is_finite()) && (m - m.transpose()).amax() <= 1e-6 * m.amax().max(1.0))
-        .then_some(m)
-        .filter(|m| m.cholesky().is_some())
 }
 
 impl Config {

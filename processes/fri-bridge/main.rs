@@ -13,18 +13,21 @@ use std::time::Duration;
 
 use clap::Parser;
 use ipc_types::services::{
-    FT, ROBOT_COMMAND, ROBOT_STATE, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP,
+    FT, ROBOT_COMMAND, ROBOT_STATE, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, STIFFNESS, TRACE_LOOP,
 };
 use ipc_types::{
     command_flags as cf, fri_bridge_counters as bc, monotonic_ns, process_state, JointCommand,
-    JointTarget, LoopTrace, RobotState, Wrench,
+    JointTarget, LoopTrace, RobotState, StiffnessEstimate, Wrench,
 };
 use nalgebra::Vector3;
 use serde::Deserialize;
+use teleimp_control::baseline::cartesian_stiffness_torque;
+use teleimp_control::filter::LowPass;
+use teleimp_control::stiffness::spd_6x6;
 use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
 use teleimp_control::V7;
 use teleimp_fri::robot::required_flags;
-use teleimp_fri::{Command, ControlMode, Header, Measurement, State, CMD_SIZE};
+use teleimp_fri::{flags, Command, ControlMode, Header, Measurement, State, CMD_SIZE};
 use teleimp_runtime::{config, shutdown, ProcessArgs, Subscriber};
 
 use ipc_types::limits;
@@ -44,6 +47,21 @@ struct Args {
     /// Robot control mode to ask for (in monitor mode); overrides the configuration.
     #[arg(long, value_enum)]
     control_mode: Option<Mode>,
+    /// Which controller commands the robot; overrides the configuration.
+    #[arg(long, value_enum)]
+    controller: Option<Controller>,
+}
+
+/// What commands the robot in command mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+enum Controller {
+    /// The solvers' targets, blended by the soft switch (cms-cds-solver may run its
+    /// cms-only variant), with K_c = k_cms K_s as joint stiffness.
+    CmsCds,
+    /// The original Tele-Impedance baseline: joint impedance with zero joint stiffness and
+    /// the additional torque J^T K_h e_x - J^T D_c xd (needs joint-impedance mode).
+    Cartesian,
 }
 
 /// The robot's control mode, as the bridge asks for it over the KRL exchange block.
@@ -82,6 +100,41 @@ struct Config {
     cart_damping: [f64; 6],
     /// The soft switch between the solvers (eq. 16-17).
     switch: SwitchConfig,
+    controller: Controller,
+    cartesian: CartesianConfig,
+}
+
+#[derive(Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct CartesianConfig {
+    /// K_h while no estimator publishes: 6x6 rows, symmetric positive definite.
+    default_k_h: [[f64; 6]; 6],
+    /// Damping ratio of the Cartesian damping.
+    damping_ratio: f64,
+    /// The payload in the bridge's robot model: kg, and its position in the flange frame.
+    payload_mass: f64,
+    payload_com: [f64; 3],
+}
+
+impl Default for CartesianConfig {
+    fn default() -> Self {
+        Self {
+            default_k_h: core::array::from_fn(|r| {
+                core::array::from_fn(|c| {
+                    if r != c {
+                        0.0
+                    } else if r < 3 {
+                        800.0
+                    } else {
+                        20.0
+                    }
+                })
+            }),
+            damping_ratio: 0.7,
+            payload_mass: 1.0,
+            payload_com: [0.0, 0.0, 0.06],
+        }
+    }
 }
 
 #[derive(Debug, PartialEq, Deserialize)]
@@ -131,6 +184,8 @@ impl Default for Config {
             cart_stiffness: [2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0],
             cart_damping: [0.7; 6],
             switch: SwitchConfig::default(),
+            controller: Controller::CmsCds,
+            cartesian: CartesianConfig::default(),
         }
     }
 }
@@ -217,6 +272,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(mode) = args.control_mode {
         cfg.control_mode = mode;
     }
+    if let Some(c) = args.controller {
+        cfg.controller = c;
+        if c == Controller::Cartesian && cfg.control_mode != Mode::JointImpedance {
+            return Err("--controller cartesian runs in joint impedance mode: add --control-mode joint-impedance".into());
+        }
+    }
+    let cartesian = cfg.controller == Controller::Cartesian;
     let mode = cfg.control_mode.fri();
     let (ctx, mut heartbeat) = args.common.start("fri-bridge")?;
     let name = ctx.name.clone();
@@ -238,6 +300,26 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         rate_hz: 1000.0,
     });
     let solver_fds = solvers.each_ref().map(Subscriber::raw_fd);
+    // The Cartesian baseline's robot model, stiffness source and joint-velocity estimate.
+    let mut model = teleimp_robot_model::lwr4plus();
+    model.set_payload(teleimp_robot_model::Payload {
+        mass: cfg.cartesian.payload_mass,
+        com: Vector3::from(cfg.cartesian.payload_com),
+    });
+    let mut model_data = teleimp_robot_model::LwrData::default();
+    let estimates = ctx.subscriber::<StiffnessEstimate>(&STIFFNESS)?;
+    let default_k_h = spd_6x6(
+        cfg.cartesian
+            .default_k_h
+            .as_flattened()
+            .try_into()
+            .expect("6x6"),
+    )
+    .ok_or("cartesian.default_k_h is not symmetric positive definite")?;
+    let mut k_h = default_k_h;
+    let mut qd_filters = [LowPass::butterworth(50.0, 1000.0); 7];
+    let mut last_msr_q: Option<V7> = None;
+    let mut x_hold: Option<nalgebra::Isometry3<f64>> = None;
 
     let socket = UdpSocket::bind(cfg.bind).map_err(|e| format!("cannot bind {}: {e}", cfg.bind))?;
     // The timeout only bounds how long a shutdown request or a heartbeat waits when no
@@ -379,12 +461,47 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         };
         last_cart = (msr.state == State::Command).then_some(cart);
 
+        // The Cartesian baseline: tau = J^T K_h e_x - J^T D_c J qd, zero joint stiffness.
+        let q_msr = V7::from(msr.msr_jnt_pos.map(f64::from));
+        let qd = match last_msr_q {
+            Some(prev) => V7::from_fn(|i, _| qd_filters[i].step((q_msr[i] - prev[i]) / dt)),
+            None => V7::zeros(),
+        };
+        last_msr_q = Some(q_msr);
+        if let Some(e) = estimates.latest()? {
+            k_h = spd_6x6(&e.k_h).unwrap_or(k_h);
+        }
+        let add_torque: [f64; 7] =
+            if cartesian && msr.state == State::Command && q_msr.iter().all(|v| v.is_finite()) {
+                let x_d = *x_hold.get_or_insert_with(|| {
+                    teleimp_robot_model::forward_kinematics(&model, &mut model_data, &q_msr);
+                    teleimp_robot_model::frame_pose(&model, &model_data, model.tip)
+                });
+                let tau = cartesian_stiffness_torque(
+                    &model,
+                    &mut model_data,
+                    &q_msr,
+                    &qd,
+                    &x_d,
+                    &k_h,
+                    cfg.cartesian.damping_ratio,
+                );
+                core::array::from_fn(|i| if tau[i].is_finite() { tau[i] } else { 0.0 })
+            } else {
+                if msr.state != State::Command {
+                    x_hold = None;
+                }
+                [0.0; 7]
+            };
+        let stiffness = if cartesian { [0.0; 7] } else { stiffness };
+
         let mut cmd = Command {
             header: Header {
                 send_seq: msr.header.send_seq,
                 refl_seq: msr.header.send_seq,
             },
-            cmd_flags: required_flags(mode),
+            cmd_flags: required_flags(mode) | if cartesian { flags::JNTTRQ } else { 0 },
+            add_jnt_trq: add_torque.map(|v| v as f32),
             jnt_pos: q_cmd.map(|v| v as f32),
             cart_pos: cart,
             jnt_stiffness: stiffness.map(|v| v as f32),
@@ -416,6 +533,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 [0.0; 7]
             },
             xi,
+            add_torque,
             damping: if mode == ControlMode::JntImp {
                 cfg.joint_damping
             } else {

@@ -62,6 +62,14 @@ pub fn block_weights(lin: f64, coupling: f64, rot: f64) -> Vect {
     w
 }
 
+/// A 6x6 stiffness from outside (a sample, a file), row-major, if it is usable: finite,
+/// symmetric and positive definite.
+pub fn spd_6x6(k: &[f64; 36]) -> Option<Matrix6<f64>> {
+    let m = Matrix6::from_row_slice(k);
+    let symmetric = (m - m.transpose()).amax() <= 1e-6 * m.amax().max(1.0);
+    (m.iter().all(|v| v.is_finite()) && symmetric && m.cholesky().is_some()).then_some(m)
+}
+
 /// Frobenius norm of K_desired - K_realised after block weighting.
 pub fn stiffness_error_norm(
     k_desired: &Matrix6<f64>,
