@@ -101,3 +101,20 @@ fn a_process_that_dies_at_start_stops_the_graph() {
         Vec::<std::path::PathBuf>::new()
     );
 }
+
+#[test]
+fn every_shipped_graph_checks() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/graphs");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let out = teleimp("check", &["up", "--check", path.to_str().unwrap()]);
+            assert!(out.status.success(), "{}", path.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 2);
+    // And the embedded default.
+    assert!(teleimp("check", &["up", "--check"]).status.success());
+}
