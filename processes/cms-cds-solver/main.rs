@@ -13,20 +13,20 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
-use iceoryx2::prelude::CallbackProgression;
 use ipc_types::services::{MOCAP, ROBOT_STATE, SOLVER_CMS_CDS, STIFFNESS};
 use ipc_types::{
     fri_state, mocap_valid, monotonic_ns, process_state, solver_counters as sc, JointTarget,
     MocapFrame, RobotState, StiffnessEstimate,
 };
-use nalgebra::{Isometry3, Matrix6, Vector3};
+use nalgebra::{Isometry3, Matrix6};
 use serde::Deserialize;
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
 use teleimp_control::reference::{ReferenceConfig, TeleopReference};
 use teleimp_control::stiffness::spd_6x6 as spd;
 use teleimp_control::V7;
-use teleimp_robot_model::{forward_kinematics, frame_pose, lwr4plus, LwrData, Payload};
-use teleimp_runtime::{config, run_waitset, ProcessArgs};
+use teleimp_robot_model::PayloadConfig;
+use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData};
+use teleimp_runtime::{config, try_run_waitset, ProcessArgs};
 
 /// cms-cds-solver: replicate the human's endpoint stiffness with k_cms and the null space.
 #[derive(Parser, Debug)]
@@ -58,8 +58,7 @@ struct Config {
     k_max: f64,
     /// The human stiffness used while no estimator publishes: 6x6 rows, SPD.
     default_k_h: [[f64; 6]; 6],
-    payload_mass: f64,
-    payload_com: [f64; 3],
+    payload: PayloadConfig,
     dt: f64,
     /// The operator's wrist (sensors/mocap) -> desired flange pose.
     reference: ReferenceConfig,
@@ -86,8 +85,7 @@ impl Default for Config {
             k_min: 10.0,
             k_max: ipc_types::limits::JOINT_STIFFNESS,
             default_k_h: k,
-            payload_mass: 1.0,
-            payload_com: [0.0, 0.0, 0.06],
+            payload: PayloadConfig::default(),
             dt: 0.001,
             reference: ReferenceConfig::default(),
         }
@@ -120,13 +118,9 @@ impl Config {
                 "must be symmetric positive definite",
             ));
         }
-        if !(0.0..=10.0).contains(&c.payload_mass) || !c.payload_com.iter().all(|v| v.abs() < 1.0) {
-            return Err(config::invalid(
-                path,
-                "payload_mass",
-                "payload must be 0..=10 kg within 1 m",
-            ));
-        }
+        c.payload
+            .payload()
+            .map_err(|e| config::invalid(path, "payload", e))?;
         c.reference
             .registration()
             .map_err(|(key, reason)| config::invalid(path, key, reason))?;
@@ -159,11 +153,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| format!("cannot attach an interval to the WaitSet: {e:?}"))?;
 
-    let mut model = lwr4plus();
-    model.set_payload(Payload {
-        mass: cfg.payload_mass,
-        com: Vector3::from(cfg.payload_com),
-    });
+    let model = teleimp_robot_model::lwr4plus_with(cfg.payload.payload()?);
     let params = CmsCdsParams {
         k_p: cfg.k_p,
         k_ps: cfg.k_ps,
@@ -179,103 +169,91 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut engaged: Option<(CmsCdsState, Isometry3<f64>)> = None;
     let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
     let mut ticks = 0u64;
-    let mut error: Option<Box<dyn std::error::Error>> = None;
     println!("{}: {:?}, waiting for robot/state", ctx.name, cfg.variant);
 
-    run_waitset(&waitset, Duration::from_millis(100), |_| {
-        let result = (|| -> Result<(), Box<dyn std::error::Error>> {
-            // The newest estimate, if it is usable; else keep the last one.
-            if let Some(e) = estimates.latest()? {
-                if let Some(k) = spd(&e.k_h) {
-                    k_h = k;
-                    k_h_dot = Matrix6::from_row_slice(&e.k_h_dot).map(|v| {
-                        if v.is_finite() {
-                            v
-                        } else {
-                            0.0
-                        }
-                    });
-                }
-            }
-            if let Some(s) = states.latest()? {
-                ticks += 1;
-                let q = V7::from(s.q_cmd);
-                if s.fri_state != fri_state::COMMAND {
-                    engaged = None;
-                    reference.disengage();
-                    mocap.receive_all(|_| {})?;
-                } else if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i])
-                {
-                    counters[sc::SKIPPED] += 1;
-                } else {
-                    if engaged.is_none() {
-                        forward_kinematics(&model, &mut data, &q);
-                        let x = frame_pose(&model, &data, model.tip);
-                        engaged = CmsCdsState::engage(&model, &mut data, &q, &k_h, &params)
-                            .map(|st| (st, x));
-                    }
-                    // The operator's reference while motion capture runs, else hold.
-                    if let Some((_, anchor)) = &engaged {
-                        mocap.receive_all(|f| {
-                            reference.feed(
-                                &f.wrist_pose,
-                                f.valid_mask & mocap_valid::WRIST != 0,
-                                anchor,
-                            );
-                        })?;
-                    }
-                    let t0 = monotonic_ns();
-                    let step = engaged.as_mut().and_then(|(st, anchor)| {
-                        let x_d = &reference.current().unwrap_or(*anchor);
-                        match cfg.variant {
-                            Variant::CmsCds => cms_cds_step(
-                                &model, &mut data, st, &q, x_d, &k_h, &k_h_dot, &params, cfg.dt,
-                            ),
-                            Variant::CmsOnly => {
-                                cms_only_step(&model, &mut data, st, &q, x_d, &k_h, &params, cfg.dt)
+    try_run_waitset(&waitset, Duration::from_millis(100), |_| {
+        // The newest estimate, if it is usable; else keep the last one.
+        if let Some(e) = estimates.latest()? {
+            if let Some(k) = spd(&e.k_h) {
+                k_h = k;
+                k_h_dot =
+                    Matrix6::from_row_slice(&e.k_h_dot).map(
+                        |v| {
+                            if v.is_finite() {
+                                v
+                            } else {
+                                0.0
                             }
-                        }
-                    });
-                    let now = monotonic_ns();
-                    match (step, &engaged) {
-                        (Some(step), Some((st, _))) => {
-                            let mut t = JointTarget {
-                                q: step.q.into(),
-                                qdot: step.qdot.into(),
-                                cost: step.stiffness_error,
-                                compute_ns: now - t0,
-                                k_cms: step.k_cms,
-                                joint_stiffness: st.joint_stiffness().into(),
-                                stiffness_error: step.stiffness_error,
-                                ..Default::default()
-                            };
-                            t.header.stamp_ns = now;
-                            t.header.origin_ns = s.header.origin_ns;
-                            targets.send(t)?;
-                            counters[sc::STEPS] += 1;
-                            counters[sc::FROZEN] += step.frozen as u64;
-                            counters[sc::COMPUTE_NS_LAST] = now - t0;
-                            counters[sc::COMPUTE_NS_MAX] =
-                                counters[sc::COMPUTE_NS_MAX].max(now - t0);
-                        }
-                        _ => counters[sc::SKIPPED] += 1,
-                    }
-                }
-            }
-            heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
-            Ok(())
-        })();
-        match result {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                error = Some(e);
-                CallbackProgression::Stop
+                        },
+                    );
             }
         }
+        if let Some(s) = states.latest()? {
+            ticks += 1;
+            let q = V7::from(s.q_cmd);
+            if s.fri_state != fri_state::COMMAND {
+                engaged = None;
+                reference.disengage();
+                mocap.receive_all(|_| {})?;
+            } else if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
+                counters[sc::SKIPPED] += 1;
+            } else {
+                if engaged.is_none() {
+                    forward_kinematics(&model, &mut data, &q);
+                    let x = frame_pose(&model, &data, model.tip);
+                    engaged =
+                        CmsCdsState::engage(&model, &mut data, &q, &k_h, &params).map(|st| (st, x));
+                }
+                // The operator's reference while motion capture runs, else hold.
+                if let Some((_, anchor)) = &engaged {
+                    mocap.receive_all(|f| {
+                        reference.feed(
+                            &f.wrist_pose,
+                            f.valid_mask & mocap_valid::WRIST != 0,
+                            anchor,
+                        );
+                    })?;
+                }
+                let t0 = monotonic_ns();
+                let step = engaged.as_mut().and_then(|(st, anchor)| {
+                    let x_d = &reference.current().unwrap_or(*anchor);
+                    match cfg.variant {
+                        Variant::CmsCds => cms_cds_step(
+                            &model, &mut data, st, &q, x_d, &k_h, &k_h_dot, &params, cfg.dt,
+                        ),
+                        Variant::CmsOnly => {
+                            cms_only_step(&model, &mut data, st, &q, x_d, &k_h, &params, cfg.dt)
+                        }
+                    }
+                });
+                let now = monotonic_ns();
+                match (step, &engaged) {
+                    (Some(step), Some((st, _))) => {
+                        let mut t = JointTarget {
+                            q: step.q.into(),
+                            qdot: step.qdot.into(),
+                            cost: step.stiffness_error,
+                            compute_ns: now - t0,
+                            k_cms: step.k_cms,
+                            joint_stiffness: st.joint_stiffness().into(),
+                            stiffness_error: step.stiffness_error,
+                            ..Default::default()
+                        };
+                        t.header.stamp_ns = now;
+                        t.header.origin_ns = s.header.origin_ns;
+                        targets.send(t)?;
+                        counters[sc::STEPS] += 1;
+                        counters[sc::FROZEN] += step.frozen as u64;
+                        counters[sc::COMPUTE_NS_LAST] = now - t0;
+                        counters[sc::COMPUTE_NS_MAX] = counters[sc::COMPUTE_NS_MAX].max(now - t0);
+                    }
+                    _ => counters[sc::SKIPPED] += 1,
+                }
+            }
+        }
+        heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
+        Ok(())
     })?;
-    if let Some(e) = error {
-        return Err(e);
-    }
     println!(
         "{}: stopped after {} targets",
         ctx.name,

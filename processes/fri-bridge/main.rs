@@ -28,6 +28,7 @@ use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
 use teleimp_control::V7;
 use teleimp_fri::robot::required_flags;
 use teleimp_fri::{flags, Command, ControlMode, Header, Measurement, State, CMD_SIZE};
+use teleimp_robot_model::PayloadConfig;
 use teleimp_runtime::{config, shutdown, ProcessArgs, Subscriber};
 
 use ipc_types::limits;
@@ -111,9 +112,8 @@ struct CartesianConfig {
     default_k_h: [[f64; 6]; 6],
     /// Damping ratio of the Cartesian damping.
     damping_ratio: f64,
-    /// The payload in the bridge's robot model: kg, and its position in the flange frame.
-    payload_mass: f64,
-    payload_com: [f64; 3],
+    /// What is on the flange (as robot-sim's).
+    payload: PayloadConfig,
 }
 
 impl Default for CartesianConfig {
@@ -131,8 +131,7 @@ impl Default for CartesianConfig {
                 })
             }),
             damping_ratio: 0.7,
-            payload_mass: 1.0,
-            payload_com: [0.0, 0.0, 0.06],
+            payload: PayloadConfig::default(),
         }
     }
 }
@@ -301,11 +300,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     });
     let solver_fds = solvers.each_ref().map(Subscriber::raw_fd);
     // The Cartesian baseline's robot model, stiffness source and joint-velocity estimate.
-    let mut model = teleimp_robot_model::lwr4plus();
-    model.set_payload(teleimp_robot_model::Payload {
-        mass: cfg.cartesian.payload_mass,
-        com: Vector3::from(cfg.cartesian.payload_com),
-    });
+    let model = teleimp_robot_model::lwr4plus_with(cfg.cartesian.payload.payload()?);
     let mut model_data = teleimp_robot_model::LwrData::default();
     let estimates = ctx.subscriber::<StiffnessEstimate>(&STIFFNESS)?;
     let default_k_h = spd_6x6(

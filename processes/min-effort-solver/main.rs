@@ -11,19 +11,19 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
-use iceoryx2::prelude::CallbackProgression;
 use ipc_types::services::{MOCAP, ROBOT_STATE, SOLVER_MIN_EFFORT};
 use ipc_types::{
     fri_state, mocap_valid, monotonic_ns, process_state, solver_counters as sc, JointTarget,
     MocapFrame, RobotState,
 };
-use nalgebra::{Isometry3, Vector3, Vector6};
+use nalgebra::{Isometry3, Vector6};
 use serde::Deserialize;
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
 use teleimp_control::reference::{ReferenceConfig, TeleopReference};
 use teleimp_control::V7;
-use teleimp_robot_model::{forward_kinematics, frame_pose, lwr4plus, LwrData, Payload};
-use teleimp_runtime::{config, run_waitset, ProcessArgs};
+use teleimp_robot_model::PayloadConfig;
+use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData};
+use teleimp_runtime::{config, try_run_waitset, ProcessArgs};
 
 /// min-effort-solver: minimum gravity effort in the null space of the flange task.
 #[derive(Parser, Debug)]
@@ -45,9 +45,8 @@ struct Config {
     alpha: f64,
     /// Joint speed cap, fraction of the velocity limits.
     speed_fraction: f64,
-    /// Payload on the flange: kg, and its position in the flange frame, m.
-    payload_mass: f64,
-    payload_com: [f64; 3],
+    /// What is on the flange (as robot-sim's).
+    payload: PayloadConfig,
     /// Control period, s (the FRI cycle).
     dt: f64,
     /// The operator's wrist (sensors/mocap) -> desired flange pose.
@@ -60,8 +59,7 @@ impl Default for Config {
             k_p: 100.0,
             alpha: 100.0,
             speed_fraction: 0.3,
-            payload_mass: 1.0,
-            payload_com: [0.0, 0.0, 0.06],
+            payload: PayloadConfig::default(),
             dt: 0.001,
             reference: ReferenceConfig::default(),
         }
@@ -91,13 +89,9 @@ impl Config {
                 "must be within 0..=1",
             ));
         }
-        if !(0.0..=10.0).contains(&c.payload_mass) || !c.payload_com.iter().all(|v| v.abs() < 1.0) {
-            return Err(config::invalid(
-                path,
-                "payload_mass",
-                "payload must be 0..=10 kg within 1 m",
-            ));
-        }
+        c.payload
+            .payload()
+            .map_err(|e| config::invalid(path, "payload", e))?;
         c.reference
             .registration()
             .map_err(|(key, reason)| config::invalid(path, key, reason))?;
@@ -129,11 +123,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| format!("cannot attach an interval to the WaitSet: {e:?}"))?;
 
-    let mut model = lwr4plus();
-    model.set_payload(Payload {
-        mass: cfg.payload_mass,
-        com: Vector3::from(cfg.payload_com),
-    });
+    let model = teleimp_robot_model::lwr4plus_with(cfg.payload.payload()?);
     let mut params = MinEffortParams::for_model(&model);
     params.k_p = cfg.k_p;
     params.alpha = cfg.alpha;
@@ -143,76 +133,63 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut x_hold: Option<Isometry3<f64>> = None;
     let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
     let mut ticks = 0u64;
-    let mut error: Option<Box<dyn std::error::Error>> = None;
     println!("{}: waiting for robot/state", ctx.name);
 
-    run_waitset(&waitset, Duration::from_millis(100), |_| {
-        let result = (|| -> Result<(), Box<dyn std::error::Error>> {
-            if let Some(s) = states.latest()? {
-                ticks += 1;
-                if s.fri_state != fri_state::COMMAND {
-                    x_hold = None;
-                    reference.disengage();
-                    mocap.receive_all(|_| {})?;
+    try_run_waitset(&waitset, Duration::from_millis(100), |_| {
+        if let Some(s) = states.latest()? {
+            ticks += 1;
+            if s.fri_state != fri_state::COMMAND {
+                x_hold = None;
+                reference.disengage();
+                mocap.receive_all(|_| {})?;
+            } else {
+                let q = V7::from(s.q_cmd);
+                if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
+                    counters[sc::SKIPPED] += 1;
                 } else {
-                    let q = V7::from(s.q_cmd);
-                    if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
-                        counters[sc::SKIPPED] += 1;
-                    } else {
-                        let anchor = *x_hold.get_or_insert_with(|| {
-                            forward_kinematics(&model, &mut data, &q);
-                            frame_pose(&model, &data, model.tip)
-                        });
-                        // The operator's reference while motion capture runs, else hold.
-                        mocap.receive_all(|f| {
-                            reference.feed(
-                                &f.wrist_pose,
-                                f.valid_mask & mocap_valid::WRIST != 0,
-                                &anchor,
-                            );
-                        })?;
-                        let x_d = reference.current().unwrap_or(anchor);
-                        let t0 = monotonic_ns();
-                        let step = min_effort_step(
-                            &model,
-                            &mut data,
-                            &q,
-                            &x_d,
-                            &Vector6::zeros(),
-                            &params,
-                            cfg.dt,
+                    let anchor = *x_hold.get_or_insert_with(|| {
+                        forward_kinematics(&model, &mut data, &q);
+                        frame_pose(&model, &data, model.tip)
+                    });
+                    // The operator's reference while motion capture runs, else hold.
+                    mocap.receive_all(|f| {
+                        reference.feed(
+                            &f.wrist_pose,
+                            f.valid_mask & mocap_valid::WRIST != 0,
+                            &anchor,
                         );
-                        let now = monotonic_ns();
-                        let mut t = JointTarget {
-                            q: step.q.into(),
-                            qdot: step.qdot.into(),
-                            cost: step.cost,
-                            compute_ns: now - t0,
-                            ..Default::default()
-                        };
-                        t.header.stamp_ns = now;
-                        t.header.origin_ns = s.header.origin_ns;
-                        targets.send(t)?;
-                        counters[sc::STEPS] += 1;
-                        counters[sc::COMPUTE_NS_LAST] = now - t0;
-                        counters[sc::COMPUTE_NS_MAX] = counters[sc::COMPUTE_NS_MAX].max(now - t0);
-                    }
+                    })?;
+                    let x_d = reference.current().unwrap_or(anchor);
+                    let t0 = monotonic_ns();
+                    let step = min_effort_step(
+                        &model,
+                        &mut data,
+                        &q,
+                        &x_d,
+                        &Vector6::zeros(),
+                        &params,
+                        cfg.dt,
+                    );
+                    let now = monotonic_ns();
+                    let mut t = JointTarget {
+                        q: step.q.into(),
+                        qdot: step.qdot.into(),
+                        cost: step.cost,
+                        compute_ns: now - t0,
+                        ..Default::default()
+                    };
+                    t.header.stamp_ns = now;
+                    t.header.origin_ns = s.header.origin_ns;
+                    targets.send(t)?;
+                    counters[sc::STEPS] += 1;
+                    counters[sc::COMPUTE_NS_LAST] = now - t0;
+                    counters[sc::COMPUTE_NS_MAX] = counters[sc::COMPUTE_NS_MAX].max(now - t0);
                 }
             }
-            heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
-            Ok(())
-        })();
-        match result {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                error = Some(e);
-                CallbackProgression::Stop
-            }
         }
+        heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
+        Ok(())
     })?;
-    if let Some(e) = error {
-        return Err(e);
-    }
     println!(
         "{}: stopped after {} targets",
         ctx.name,

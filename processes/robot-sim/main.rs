@@ -19,7 +19,7 @@ use ipc_types::{monotonic_ns, process_state, robot_sim_counters as rc};
 use serde::Deserialize;
 use teleimp_fri::robot::{QualityThresholds, Transition};
 use teleimp_fri::{Measurement, Quality, MSR_SIZE};
-use teleimp_robot_model::Payload;
+use teleimp_robot_model::PayloadConfig;
 use teleimp_runtime::{config, shutdown, ProcessArgs};
 use teleimp_sim::kuka::{Event, KrlDefaults, Kuka};
 use teleimp_sim::{PegInHole, RobotSim, Scenario, SimConfig};
@@ -54,9 +54,8 @@ struct Config {
     scenario: Option<PathBuf>,
     /// RK4 substeps per cycle.
     substeps: u32,
-    /// Payload on the flange: mass (kg) and its position in the flange frame (m).
-    payload_mass: f64,
-    payload_com: [f64; 3],
+    /// What is on the flange (as robot-sim's).
+    payload: PayloadConfig,
     quality: QualityConfig,
     krl: KrlConfig,
 }
@@ -106,8 +105,7 @@ impl Default for Config {
             initial_q: [0.7734, -1.1717, -1.6937, 1.4496, 1.1844, -1.7306, -0.7324],
             scenario: None,
             substeps: SimConfig::default().substeps,
-            payload_mass: 1.0,
-            payload_com: [0.0, 0.0, 0.06],
+            payload: PayloadConfig::default(),
             quality: QualityConfig::default(),
             krl: KrlConfig::default(),
         }
@@ -154,20 +152,9 @@ impl Config {
         if !(1..=64).contains(&c.substeps) {
             return Err(config::invalid(path, "substeps", "must be within 1..=64"));
         }
-        if !(c.payload_mass >= 0.0 && c.payload_mass <= 10.0) {
-            return Err(config::invalid(
-                path,
-                "payload_mass",
-                "must be within 0..=10 kg",
-            ));
-        }
-        if !c.payload_com.iter().all(|v| v.is_finite() && v.abs() < 1.0) {
-            return Err(config::invalid(
-                path,
-                "payload_com",
-                "must be finite and within 1 m",
-            ));
-        }
+        c.payload
+            .payload()
+            .map_err(|e| config::invalid(path, "payload", e))?;
         let k = &c.krl;
         if !k.joint_stiffness.iter().all(|v| (0.0..=5000.0).contains(v)) {
             return Err(config::invalid(
@@ -248,11 +235,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let name = ctx.name.clone();
 
     let scenario = cfg.scenario()?;
-    let mut model = teleimp_robot_model::lwr4plus();
-    model.set_payload(Payload {
-        mass: cfg.payload_mass,
-        com: cfg.payload_com.into(),
-    });
+    let model = teleimp_robot_model::lwr4plus_with(cfg.payload.payload()?);
     let sim = RobotSim::new(
         model,
         SimConfig {

@@ -267,13 +267,10 @@ fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
     std::io::stdout().flush()?;
 
     let mut ticks = 0u64;
-    let mut error = None;
-    teleimp_runtime::run_waitset(&waitset, Duration::from_millis(100), |_| {
+    // An iceoryx2 failure ends supervision, but the graph is still stopped in order below.
+    let supervised = teleimp_runtime::try_run_waitset(&waitset, Duration::from_millis(100), |_| {
         ticks += 1;
-        if let Err(e) = collect(&heartbeats, &mut seen) {
-            error = Some(e);
-            return iceoryx2::prelude::CallbackProgression::Stop;
-        }
+        collect(&heartbeats, &mut seen)?;
         let mut running = 0;
         for r in children.iter_mut() {
             if r.exited.is_none() {
@@ -294,19 +291,13 @@ fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
                 }
             }
         }
-        let exited = children.len() as u64 - running;
-        if let Err(e) = heartbeat.maybe_send(process_state::RUNNING, ticks, {
-            let mut c = [0; ipc_types::HEARTBEAT_COUNTERS];
-            c[0] = running;
-            c[1] = exited;
-            c
-        }) {
-            error = Some(e.into());
-            return iceoryx2::prelude::CallbackProgression::Stop;
-        }
-        iceoryx2::prelude::CallbackProgression::Continue
-    })?;
-    if let Some(e) = error {
+        let mut counters = [0; ipc_types::HEARTBEAT_COUNTERS];
+        counters[0] = running;
+        counters[1] = children.len() as u64 - running;
+        heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
+        Ok(())
+    });
+    if let Err(e) = supervised {
         eprintln!("teleimp up: {e}");
     }
 

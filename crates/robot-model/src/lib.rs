@@ -25,7 +25,7 @@ mod model;
 mod urdf;
 
 pub use algorithms::*;
-pub use model::{Body, Data, FrameId, Joint, Model, Payload};
+pub use model::{Body, Data, FrameId, Joint, Model, Payload, PayloadConfig};
 pub use urdf::UrdfError;
 
 /// The LWR 4+: 7 revolute joints.
@@ -38,7 +38,12 @@ pub const LWR_URDF: &str = include_str!("../../../configs/robot/kuka_lwr4plus.ur
 
 /// The shipped LWR 4+ model with the default payload (1.0 kg at 0.06 m along flange z).
 pub fn lwr4plus() -> LwrModel {
+    lwr4plus_with(Payload::default_lwr())
+}
+
+/// The shipped LWR 4+ model with `payload`.
+pub fn lwr4plus_with(payload: Payload) -> LwrModel {
     let mut m = LwrModel::from_urdf_str(LWR_URDF, None).expect("the shipped URDF is valid");
-    m.set_payload(Payload::default_lwr());
+    m.set_payload(payload);
     m
 }

@@ -89,6 +89,46 @@ impl Payload {
     }
 }
 
+/// The `[payload]` table of the processes' configurations: what is on the flange.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PayloadConfig {
+    /// kg.
+    pub mass: f64,
+    /// Its centre in the flange frame, m.
+    pub com: [f64; 3],
+}
+
+impl Default for PayloadConfig {
+    /// teleimp's default: 1.0 kg at 0.06 m along the flange z axis (ROBOT.md).
+    fn default() -> Self {
+        let p = Payload::default_lwr();
+        Self {
+            mass: p.mass,
+            com: p.com.into(),
+        }
+    }
+}
+
+impl PayloadConfig {
+    /// The payload, or why these values are not one (0..=10 kg, within 1 m of the flange).
+    pub fn payload(&self) -> Result<Payload, String> {
+        if !(0.0..=10.0).contains(&self.mass) {
+            return Err(format!("mass {} is not within 0..=10 kg", self.mass));
+        }
+        if !self.com.iter().all(|v| v.is_finite() && v.abs() < 1.0) {
+            return Err(format!(
+                "com {:?} is not within 1 m of the flange",
+                self.com
+            ));
+        }
+        Ok(Payload {
+            mass: self.mass,
+            com: Vector3::from(self.com),
+        })
+    }
+}
+
 /// A named frame: a link of the URDF, attached to a moving body (or the base).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {

@@ -378,3 +378,23 @@ pub fn run_waitset(
     }
     Ok(())
 }
+
+/// As [`run_waitset`], for a callback that can fail: the first error ends the loop and is
+/// returned (after the WaitSet's own errors).
+pub fn try_run_waitset(
+    waitset: &WaitSet<ipc::Service>,
+    max_sleep: Duration,
+    mut on_event: impl FnMut(
+        WaitSetAttachmentId<ipc::Service>,
+    ) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut error = None;
+    run_waitset(waitset, max_sleep, |id| match on_event(id) {
+        Ok(()) => CallbackProgression::Continue,
+        Err(e) => {
+            error = Some(e);
+            CallbackProgression::Stop
+        }
+    })?;
+    error.map_or(Ok(()), Err)
+}

@@ -22,8 +22,8 @@ pub mod shutdown;
 
 pub use heartbeat::HeartbeatSender;
 pub use ipc::{
-    cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, Context, IceoryxError,
-    Publisher, Subscriber,
+    cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, try_run_waitset, Context,
+    IceoryxError, Publisher, Subscriber,
 };
 
 use clap::Args;
