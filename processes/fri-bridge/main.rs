@@ -22,10 +22,10 @@ use ipc_types::{
 use nalgebra::Vector3;
 use serde::Deserialize;
 use teleimp_control::baseline::cartesian_stiffness_torque;
-use teleimp_control::filter::LowPass;
 use teleimp_control::stiffness::spd_6x6;
 use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
 use teleimp_control::V7;
+use teleimp_dsp::Biquad;
 use teleimp_fri::robot::required_flags;
 use teleimp_fri::{flags, Command, ControlMode, Header, Measurement, State, CMD_SIZE};
 use teleimp_robot_model::PayloadConfig;
@@ -312,7 +312,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     )
     .ok_or("cartesian.default_k_h is not symmetric positive definite")?;
     let mut k_h = default_k_h;
-    let mut qd_filters = [LowPass::butterworth(50.0, 1000.0); 7];
+    let mut qd_filters = [Biquad::butterworth_lowpass(50.0, 1000.0); 7];
     let mut last_msr_q: Option<V7> = None;
     let mut x_hold: Option<nalgebra::Isometry3<f64>> = None;
 

@@ -14,7 +14,6 @@
 
 pub mod baseline;
 pub mod cms_cds;
-pub mod filter;
 pub mod min_effort;
 pub mod reference;
 pub mod stiffness;

@@ -11,7 +11,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use crate::filter::LowPass;
+use teleimp_dsp::Biquad;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Registration {
@@ -42,7 +42,7 @@ impl Default for Registration {
 pub struct TeleopReference {
     pub registration: Registration,
     anchor: Option<(Isometry3<f64>, Isometry3<f64>)>,
-    filters: [LowPass; 3],
+    filters: [Biquad; 3],
     last: Option<Isometry3<f64>>,
 }
 
@@ -65,7 +65,7 @@ pub fn wrist_pose(m: &[f64; 16]) -> Option<Isometry3<f64>> {
 
 impl TeleopReference {
     pub fn new(registration: Registration) -> Self {
-        let lp = LowPass::butterworth(registration.cutoff_hz, registration.rate_hz);
+        let lp = Biquad::butterworth_lowpass(registration.cutoff_hz, registration.rate_hz);
         Self {
             registration,
             anchor: None,

@@ -3,8 +3,8 @@
 
 use nalgebra::Vector3;
 
-use crate::filter::LowPass;
 use crate::V7;
+use teleimp_dsp::Biquad;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SwitchParams {
@@ -35,7 +35,7 @@ impl Default for SwitchParams {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SoftSwitch {
     pub params: SwitchParams,
-    filters: [LowPass; 3],
+    filters: [Biquad; 3],
     xi: f64,
     /// |F| after the low-pass (CHOICE: the Euclidean norm; the paper "integrates over all
     /// directions").
@@ -44,7 +44,7 @@ pub struct SoftSwitch {
 
 impl SoftSwitch {
     pub fn new(params: SwitchParams) -> Self {
-        let lp = LowPass::butterworth(params.cutoff_hz, params.rate_hz);
+        let lp = Biquad::butterworth_lowpass(params.cutoff_hz, params.rate_hz);
         Self {
             params,
             filters: [lp; 3],
