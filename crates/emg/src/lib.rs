@@ -1,0 +1,20 @@
+//! From raw EMG to the operator's endpoint stiffness (eq. 1-2 of the paper, EQUATIONS.md):
+//!
+//! - [`Envelope`]: the causal chain per channel at 2 kHz: band-pass 20-450 Hz (2nd-order
+//!   Butterworth per edge), full-wave rectification, 5 Hz 2nd-order Butterworth envelope,
+//!   normalisation by the channel's MVC -> activation P_i;
+//! - [`StiffnessModel`]: F = T_F P and sigma = M_sigma Q P + sigma_0 (eq. 1-2), with
+//!   Q = N_F^T from the null space of T_F, and K_h = blkdiag(V diag(sigma) V^T, k_rot I);
+//! - [`calibration`]: the least-squares fits of T_F, M_sigma and sigma_0.
+//!
+//! Pure and allocation-free per sample. Not for acquisition, timing or processes.
+
+pub mod calibration;
+mod envelope;
+mod model;
+
+pub use envelope::{Envelope, EnvelopeConfig};
+pub use model::{null_space_projector, StiffnessModel};
+
+/// Number of EMG channels.
+pub const N_EMG: usize = 8;
