@@ -11,12 +11,15 @@
 //! - [`kuka::Kuka`]: the controller side of FRI around the robot: commands per control mode,
 //!   holding in monitor mode, the measurement's fields.
 //!
+//! - [`operator`]: the simulated human: ground-truth stiffness model, a scripted task and
+//!   raw EMG whose envelopes follow eq. 1-2.
+//!
 //! Pure and deterministic: no clock, no I/O. The robot-sim process drives it over FRI, tests
-//! and experiments drive it directly. Not for the operator (that comes with the sensing
-//! crate work) nor for the controllers under test (crates control).
+//! and experiments drive it directly. Not for the controllers under test (crates control).
 
 mod contact;
 pub mod kuka;
+pub mod operator;
 mod robot;
 
 pub use contact::{ContactConfig, HoleConfig, PegConfig, PegInHole, Scenario};

@@ -1,0 +1,113 @@
+//! stiffness-estimator: every EMG sample, in order, through the envelope chain and the
+//! stiffness model (eq. 1-2); a StiffnessEstimate at 1 kHz (every second EMG sample) with
+//! that sample's origin_ns and this instance's id.
+//!
+//! The model: until `teleimp calibrate` writes operator files, the simulated operator's
+//! true parameters for `--operator-seed` (the same seed as emg-acquisition's). A new
+//! instance warms its filters from the EMG service's one-second history.
+
+use std::time::Duration;
+
+use clap::Parser;
+use ipc_types::services::{EMG, STIFFNESS};
+use ipc_types::{monotonic_ns, process_state, EmgSample, StiffnessEstimate};
+use nalgebra::SVector;
+use teleimp_emg::{Envelope, EnvelopeConfig};
+use teleimp_runtime::{try_run_waitset, ProcessArgs};
+use teleimp_sim::operator::Operator;
+
+/// stiffness-estimator: the operator's endpoint stiffness K_h from 8 EMG channels.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    #[command(flatten)]
+    common: ProcessArgs,
+    /// Seed of the simulated operator whose parameters are the model.
+    #[arg(long, default_value_t = 1)]
+    operator_seed: u64,
+}
+
+/// Heartbeat counters.
+const SAMPLES: usize = 0;
+const ESTIMATES: usize = 1;
+/// EMG sequence numbers skipped (samples lost before this process saw them).
+const GAPS: usize = 2;
+
+fn main() -> std::process::ExitCode {
+    teleimp_runtime::run_main("stiffness-estimator", run)
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    let (ctx, mut heartbeat) = args.common.start("stiffness-estimator")?;
+    let emg = ctx.subscriber::<EmgSample>(&EMG)?;
+    let estimates = ctx.publisher::<StiffnessEstimate>(&STIFFNESS)?;
+    let waitset = ctx.waitset()?;
+    let _guard = waitset
+        .attach_notification(&emg)
+        .map_err(|e| format!("cannot attach sensors/emg to the WaitSet: {e:?}"))?;
+    let _tick = waitset
+        .attach_interval(Duration::from_millis(100))
+        .map_err(|e| format!("cannot attach an interval to the WaitSet: {e:?}"))?;
+
+    let operator = Operator::new(args.operator_seed);
+    let model = operator.model.clone();
+    let mut envelope = Envelope::new(EnvelopeConfig {
+        mvc: operator.mvc,
+        ..Default::default()
+    });
+    let dt = 2.0 / envelope.config.rate_hz;
+    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
+    let mut last_seq: Option<u64> = None;
+    let mut last_k_h: Option<nalgebra::Matrix6<f64>> = None;
+    println!(
+        "{}: instance {}, model of simulated operator {}",
+        ctx.name, args.common.instance, args.operator_seed
+    );
+
+    try_run_waitset(&waitset, Duration::from_millis(100), |_| {
+        let mut result = Ok(());
+        emg.receive_all(|s| {
+            if let Some(prev) = last_seq {
+                if s.header.seq <= prev {
+                    return; // already processed (history after a reconnect)
+                }
+                counters[GAPS] += s.header.seq - prev - 1;
+            }
+            last_seq = Some(s.header.seq);
+            let (_, p) = envelope.step(&s.raw);
+            counters[SAMPLES] += 1;
+            if counters[SAMPLES] % 2 != 0 {
+                return;
+            }
+            let sigma = model.sigma(&SVector::from(p));
+            let k_h = model.k_h(&sigma);
+            let k_h_dot = last_k_h
+                .map(|prev| (k_h - prev) / dt)
+                .unwrap_or_else(nalgebra::Matrix6::zeros);
+            last_k_h = Some(k_h);
+            let mut e = StiffnessEstimate {
+                activation: p,
+                sigma: sigma.into(),
+                instance: args.common.instance,
+                ..Default::default()
+            };
+            e.k_h.copy_from_slice(k_h.transpose().as_slice()); // row-major
+            e.k_h_dot.copy_from_slice(k_h_dot.transpose().as_slice());
+            e.header.stamp_ns = monotonic_ns();
+            e.header.origin_ns = s.header.origin_ns;
+            if let Err(err) = estimates.send(e) {
+                result = Err(err);
+            }
+            counters[ESTIMATES] += 1;
+        })?;
+        result?;
+        heartbeat.maybe_send(process_state::RUNNING, counters[SAMPLES], counters)?;
+        Ok(())
+    })?;
+    println!(
+        "{}: stopped after {} samples, {} estimates, {} gaps",
+        ctx.name, counters[SAMPLES], counters[ESTIMATES], counters[GAPS]
+    );
+    Ok(())
+}
