@@ -201,6 +201,8 @@ mod tests {
         assert_eq!(
             names,
             [
+                "emg-acquisition",
+                "stiffness-estimator",
                 "fri-bridge",
                 "min-effort-solver",
                 "cms-cds-solver",
