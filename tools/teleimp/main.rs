@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 
+mod estimate;
 mod experiment;
 mod graph;
 mod latency;
@@ -29,6 +30,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
+    /// Run the stiffness estimator's pipeline offline on a CSV of raw EMG.
+    Estimate(estimate::EstimateArgs),
     /// The paper's experiments, in process and deterministic (no graph needed).
     #[command(subcommand)]
     Experiment(experiment::Experiment),
@@ -106,6 +109,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Cmd::Down { timeout } => supervisor::down(&cli.prefix, Duration::from_secs(timeout)),
         Cmd::Status => status::status(&cli.prefix),
         Cmd::Experiment(e) => experiment::run(e),
+        Cmd::Estimate(a) => estimate::run(a),
         Cmd::Latency { seconds } => {
             if !(seconds > 0.0 && seconds <= 3600.0) {
                 return Err("--seconds must be within 0..=3600".into());
