@@ -624,9 +624,7 @@ fn robot_state(m: &Measurement, recv_ns: u64) -> RobotState {
         s.tau_ext[i] = m.est_ext_jnt_trq[i] as f64;
         s.gravity[i] = m.gravity[i] as f64;
     }
-    // FRI orders the rotational part Z Y X; teleimp X Y Z.
-    const ROW: [usize; 6] = [0, 1, 2, 5, 4, 3];
-    for (r, &fri_r) in ROW.iter().enumerate() {
+    for (r, &fri_r) in teleimp_fri::CART_ROWS.iter().enumerate() {
         s.ext_wrench[r] = m.est_ext_tcp_ft[fri_r] as f64;
         for c in 0..7 {
             s.jacobian[r * 7 + c] = m.jacobian[fri_r * 7 + c] as f64;

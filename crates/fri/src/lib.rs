@@ -63,6 +63,11 @@ pub mod flags {
         JNTPOS | JNTTRQ | JNTSTIFF | JNTDAMP | CARTPOS | TCPFT | CARTSTIFF | CARTDAMP;
 }
 
+/// FRI orders Cartesian rows (estExtTcpFT, addTcpFT, the Jacobian) X Y Z RZ RY RX;
+/// teleimp orders them x y z rx ry rz. Row `i` of one is row `CART_ROWS[i]` of the other:
+/// the permutation is its own inverse, so it converts both ways.
+pub const CART_ROWS: [usize; 6] = [0, 1, 2, 5, 4, 3];
+
 /// Identity pose as a row-major 3x4 frame `[R | p]`.
 pub const IDENTITY_FRAME: [f32; 12] = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
 

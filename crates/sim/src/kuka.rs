@@ -176,9 +176,7 @@ impl<E: Environment> Kuka<E> {
         msr.msr_cart_pos = frame_3x4(&s.flange());
         msr.cmd_cart_pos = frame_3x4(&self.x_krl);
         msr.cmd_cart_pos_fri_offset = frame_3x4(&(self.x_krl.inverse() * self.x_fri));
-        // FRI orders the rotational rows Z Y X.
-        const FRI_ROW: [usize; 6] = [0, 1, 2, 5, 4, 3];
-        for (fri_r, &r_) in FRI_ROW.iter().enumerate() {
+        for (fri_r, &r_) in teleimp_fri::CART_ROWS.iter().enumerate() {
             msr.est_ext_tcp_ft[fri_r] = r.f_ext[r_] as f32;
             for c in 0..7 {
                 msr.jacobian[fri_r * 7 + c] = j[(r_, c)] as f32;
@@ -322,9 +320,7 @@ impl<E: Environment> Kuka<E> {
                     ));
                 }
                 let f_add = if cmd.cmd_flags & flags::TCPFT != 0 {
-                    // FRI orders the torques Z Y X.
-                    let f = cmd.add_tcp_ft.map(f64::from);
-                    Vector6::new(f[0], f[1], f[2], f[5], f[4], f[3])
+                    Vector6::from_fn(|i, _| cmd.add_tcp_ft[teleimp_fri::CART_ROWS[i]] as f64)
                 } else {
                     Vector6::zeros()
                 };
