@@ -4,9 +4,7 @@
 
 mod common;
 
-use std::process::Command;
-
-use common::{TempDir, TELEIMP};
+use common::{run_teleimp, TempDir};
 use nalgebra::SVector;
 use teleimp_emg::{Envelope, EnvelopeConfig, N_EMG};
 use teleimp_sim::operator::{EmgGenerator, Operator};
@@ -28,18 +26,15 @@ fn offline_estimates_equal_the_pipeline_and_bad_rows_are_named() {
     let input = tmp.0.join("emg.csv");
     let output = tmp.0.join("out.csv");
     std::fs::write(&input, &csv).unwrap();
-    let out = Command::new(TELEIMP)
-        .args([
-            "estimate",
-            "--emg",
-            input.to_str().unwrap(),
-            "--rate",
-            "2000",
-            "--out",
-            output.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = run_teleimp(&[
+        "estimate",
+        "--emg",
+        input.to_str().unwrap(),
+        "--rate",
+        "2000",
+        "--out",
+        output.to_str().unwrap(),
+    ]);
     assert!(
         out.status.success(),
         "{}",
@@ -75,35 +70,29 @@ fn offline_estimates_equal_the_pipeline_and_bad_rows_are_named() {
     // A bad row: refused with its line number, nothing panics.
     let bad = tmp.0.join("bad.csv");
     std::fs::write(&bad, "time_s,emg1,emg2,emg3,emg4,emg5,emg6,emg7,emg8\n0,1,2,3,4,5,6,7,8\n0.1,1,2,oops,4,5,6,7,8\n").unwrap();
-    let out = Command::new(TELEIMP)
-        .args([
-            "estimate",
-            "--emg",
-            bad.to_str().unwrap(),
-            "--rate",
-            "2000",
-            "--out",
-            output.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = run_teleimp(&[
+        "estimate",
+        "--emg",
+        bad.to_str().unwrap(),
+        "--rate",
+        "2000",
+        "--out",
+        output.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("bad.csv:3: column 4 ('oops') is not a number"),
         "{err}"
     );
-    let out = Command::new(TELEIMP)
-        .args([
-            "estimate",
-            "--emg",
-            bad.to_str().unwrap(),
-            "--rate",
-            "500",
-            "--out",
-            output.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = run_teleimp(&[
+        "estimate",
+        "--emg",
+        bad.to_str().unwrap(),
+        "--rate",
+        "500",
+        "--out",
+        output.to_str().unwrap(),
+    ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("--rate 500 Hz"));
 }

@@ -3,8 +3,6 @@
 
 mod common;
 
-use std::process::{Command, Output, Stdio};
-
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 use serde_json::Value;
@@ -12,7 +10,7 @@ use teleimp_robot_model::{
     forward_kinematics, gravity_derivative, LwrData, LwrModel, Payload, LWR_URDF,
 };
 
-use common::{unique_prefix, TempDir, TELEIMP};
+use common::{run_teleimp, unique_prefix, TempDir};
 
 const FIXTURE: &str = include_str!("fixtures/lwr4plus_pinocchio.json");
 const TOL: f64 = 1e-9;
@@ -43,27 +41,11 @@ fn cases() -> Vec<Case> {
     serde_json::from_str::<Fixture>(FIXTURE).unwrap().cases
 }
 
-fn teleimp(args: &[&str]) -> Output {
-    let out = Command::new(TELEIMP)
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run teleimp");
-    println!(
-        "[teleimp {}] status {:?}\n{}{}",
-        args.join(" "),
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
 /// `teleimp model ARGS --json`, parsed.
 fn model_json(args: &[&str]) -> Value {
     let mut all = vec!["model", "--json"];
     all.extend_from_slice(args);
-    let out = teleimp(&all);
+    let out = run_teleimp(&all);
     assert!(out.status.success(), "teleimp model {args:?} failed");
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
@@ -232,7 +214,7 @@ fn default_payload_user_urdf_and_tip() {
 
 #[test]
 fn human_output_has_the_tables() {
-    let out = teleimp(&["model", "--q=0.1,0.5,-0.2,-1.2,0.3,0.8,0"]);
+    let out = run_teleimp(&["model", "--q=0.1,0.5,-0.2,-1.2,0.3,0.8,0"]);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     for needle in [
@@ -253,7 +235,7 @@ fn human_output_has_the_tables() {
 fn fails(args: &[&str], needles: &[&str]) {
     let mut all = vec!["model"];
     all.extend_from_slice(args);
-    let out = teleimp(&all);
+    let out = run_teleimp(&all);
     assert!(!out.status.success(), "teleimp {all:?} succeeded");
     assert!(out.stdout.is_empty(), "teleimp {all:?} printed a result");
     let stderr = String::from_utf8_lossy(&out.stderr);

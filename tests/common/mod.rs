@@ -182,9 +182,15 @@ impl Supervisor {
 
 /// Runs `teleimp ARGS --prefix PREFIX` to completion.
 pub fn teleimp(prefix: &str, args: &[&str]) -> Output {
+    let mut all = args.to_vec();
+    all.extend(["--prefix", prefix]);
+    run_teleimp(&all)
+}
+
+/// Runs `teleimp ARGS` to completion, echoing what it printed.
+pub fn run_teleimp(args: &[&str]) -> Output {
     let out = Command::new(TELEIMP)
         .args(args)
-        .args(["--prefix", prefix])
         .stdin(Stdio::null())
         .output()
         .expect("run teleimp");
