@@ -241,6 +241,9 @@ pub struct JointTarget {
     pub joint_stiffness: [f64; N_JOINTS],
     /// Stiffness error norm |e_s| (CMS-CDS only, else 0).
     pub stiffness_error: f64,
+    /// CLOCK_MONOTONIC ns when the solver was woken for this tick's robot/state (the
+    /// computation ends at `header.stamp_ns`, just before the target is published).
+    pub woken_ns: u64,
 }
 }
 
@@ -285,7 +288,9 @@ pub mod command_flags {
 }
 
 described! {
-/// Per-tick timestamps of the robot loop, published by fri-bridge.
+/// Per-tick timestamps of the robot loop, published by fri-bridge after the answer was
+/// sent. Each hop of a tick is the difference of two stamps (all CLOCK_MONOTONIC ns; 0 where
+/// the event did not happen this tick).
 #[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 #[repr(C)]
 #[type_name("teleimp::LoopTrace")]
@@ -307,7 +312,76 @@ pub struct LoopTrace {
     pub flags: u64,
     /// Total deadline misses of the bridge so far (any solver).
     pub deadline_misses: u64,
+    /// The measurement datagram's arrival in the kernel (SO_TIMESTAMPNS): recv_ns minus
+    /// this is the bridge's wake-up.
+    pub kernel_rx_ns: u64,
+    /// Per solver (min-effort, cms-cds): woken for this tick's robot/state.
+    pub solver_woken_ns: [u64; 2],
+    /// Per solver: its target computed (just before it was published).
+    pub solver_done_ns: [u64; 2],
+    /// Per solver: this tick's target read by the bridge.
+    pub target_rx_ns: [u64; 2],
+    /// Answer ready, just before it was handed to the kernel.
+    pub answer_ready_ns: u64,
+    /// Older measurements found queued behind this one and not answered (the bridge
+    /// answers the newest after a stall), total so far.
+    pub stale_skipped: u64,
 }
+}
+
+described! {
+/// robot-sim's own view of one FRI cycle, published by robot-sim after the cycle closed
+/// (no wake-up: readers poll). Counters are totals since robot-sim started, so a window is
+/// the difference of its first and last sample.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::RobotTrace")]
+pub struct RobotTrace {
+    /// stamp_ns = origin_ns = send_ns.
+    pub header: Header,
+    /// sendSeqCount of the cycle's measurement.
+    pub fri_seq: u64,
+    /// When the measurement was due on robot-sim's 1 kHz schedule.
+    pub due_ns: u64,
+    /// Measurement handed to the kernel.
+    pub send_ns: u64,
+    /// Kernel arrival (SO_TIMESTAMPNS) of the answer that closed the cycle in time, else 0.
+    pub answer_ns: u64,
+    /// answer_ns - send_ns: the round trip as the robot sees it, else 0.
+    pub round_trip_ns: u64,
+    /// Bits of [`robot_trace_flags`].
+    pub flags: u64,
+    /// FRI state and quality after the cycle.
+    pub fri_state: u64,
+    pub fri_quality: u64,
+    /// Totals: answers arrived after their cycle closed; cycles that closed without an
+    /// answer and none came later; robot-sim's own overruns (its wake-up for a cycle later
+    /// than `overrun threshold`, its host stalling: not charged to the remote); drops from
+    /// command to monitor mode; quality changes.
+    pub late: u64,
+    pub missing: u64,
+    pub overruns: u64,
+    pub drops_to_monitor: u64,
+    pub quality_changes: u64,
+    /// Total cycles (measurements sent).
+    pub cycles: u64,
+}
+}
+
+/// Bits of [`RobotTrace::flags`].
+pub mod robot_trace_flags {
+    /// The answer arrived within the cycle.
+    pub const ANSWERED: u64 = 1;
+    /// The cycle closed without an answer in time.
+    pub const MISSED: u64 = 2;
+    /// robot-sim sent this measurement late (its own overrun).
+    pub const OVERRUN: u64 = 4;
+    /// Command mode was entered after this cycle.
+    pub const ENTERED_COMMAND: u64 = 8;
+    /// The robot dropped from command to monitor mode after this cycle.
+    pub const DROPPED_TO_MONITOR: u64 = 16;
+    /// FRI quality changed after this cycle.
+    pub const QUALITY_CHANGED: u64 = 32;
 }
 
 /// Process states in [`Heartbeat::state`].
@@ -349,6 +423,10 @@ pub mod robot_sim_counters {
     pub const NETFT_REQUESTS: usize = 12;
     /// RDT datagrams refused: malformed, unknown or unsupported commands.
     pub const NETFT_BAD_REQUESTS: usize = 13;
+    /// robot-sim's own overruns (see [`crate::RobotTrace`]).
+    pub const OVERRUNS: usize = 14;
+    /// Drops from command to monitor mode.
+    pub const DROPS_TO_MONITOR: usize = 15;
 }
 
 /// Meaning of [`Heartbeat::counters`] for fri-bridge.
@@ -359,6 +437,8 @@ pub mod fri_bridge_counters {
     pub const SAFETY_INTERVENTIONS: usize = 3;
     pub const FRI_STATE: usize = 4;
     pub const SEND_ERRORS: usize = 5;
+    /// Queued older measurements not answered (the newest was).
+    pub const STALE_SKIPPED: usize = 6;
 }
 
 /// Meaning of [`Heartbeat::counters`] for the acquisition processes (emg-, mocap- and
@@ -504,6 +584,7 @@ samples!(
     JointTarget,
     JointCommand,
     LoopTrace,
+    RobotTrace,
     Heartbeat,
     EstimatorCommand,
 );

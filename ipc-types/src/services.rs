@@ -61,6 +61,8 @@ pub const SOLVER_MIN_EFFORT: ServiceSpec = spec::<JointTarget>("solver/min_effor
 pub const SOLVER_CMS_CDS: ServiceSpec = spec::<JointTarget>("solver/cms_cds", 1000, 1, 4);
 pub const ROBOT_COMMAND: ServiceSpec = spec::<JointCommand>("robot/command", 1000, 1, 4);
 pub const TRACE_LOOP: ServiceSpec = spec::<LoopTrace>("trace/loop", 1000, 1, 4);
+/// robot-sim's view of every FRI cycle (published without a wake-up: readers poll).
+pub const TRACE_ROBOT: ServiceSpec = spec::<RobotTrace>("trace/robot", 1000, 1, 4);
 /// Every process publishes here.
 pub const HEARTBEAT: ServiceSpec = ServiceSpec {
     max_publishers: 32,
@@ -95,7 +97,7 @@ pub const CONTROL: ControlSpec = ControlSpec {
 };
 
 /// All services, for tools that walk the whole graph (status, record).
-pub const ALL: [ServiceSpec; 10] = [
+pub const ALL: [ServiceSpec; 11] = [
     EMG,
     FT,
     MOCAP,
@@ -105,6 +107,7 @@ pub const ALL: [ServiceSpec; 10] = [
     SOLVER_CMS_CDS,
     ROBOT_COMMAND,
     TRACE_LOOP,
+    TRACE_ROBOT,
     HEARTBEAT,
 ];
 

@@ -46,9 +46,9 @@ fn robot_state() {
 
 #[test]
 fn solver_and_command() {
-    assert_layout!(JointTarget, 224, {
+    assert_layout!(JointTarget, 232, {
         header: 0, q: 24, qdot: 80, cost: 136, compute_ns: 144, k_cms: 152,
-        joint_stiffness: 160, stiffness_error: 216,
+        joint_stiffness: 160, stiffness_error: 216, woken_ns: 224,
     });
     assert_layout!(JointCommand, 288, {
         header: 0, fri_seq: 24, flags: 32, mode: 40, q: 48, stiffness: 104, damping: 160,
@@ -58,9 +58,16 @@ fn solver_and_command() {
 
 #[test]
 fn trace_and_heartbeat() {
-    assert_layout!(LoopTrace, 88, {
+    assert_layout!(LoopTrace, 160, {
         header: 0, fri_seq: 24, recv_ns: 32, state_published_ns: 40, targets_ns: 48,
-        sent_ns: 56, latency_ns: 64, flags: 72, deadline_misses: 80,
+        sent_ns: 56, latency_ns: 64, flags: 72, deadline_misses: 80, kernel_rx_ns: 88,
+        solver_woken_ns: 96, solver_done_ns: 112, target_rx_ns: 128, answer_ready_ns: 144,
+        stale_skipped: 152,
+    });
+    assert_layout!(RobotTrace, 136, {
+        header: 0, fri_seq: 24, due_ns: 32, send_ns: 40, answer_ns: 48, round_trip_ns: 56,
+        flags: 64, fri_state: 72, fri_quality: 80, late: 88, missing: 96, overruns: 104,
+        drops_to_monitor: 112, quality_changes: 120, cycles: 128,
     });
     assert_layout!(Heartbeat, 232, {
         header: 0, name: 24, pid: 56, state: 64, instance: 72, uptime_ns: 80, ticks: 88,
@@ -83,6 +90,7 @@ fn type_names_are_explicit_and_crate_independent() {
             JointTarget::type_name(),
             JointCommand::type_name(),
             LoopTrace::type_name(),
+            RobotTrace::type_name(),
             Heartbeat::type_name(),
             EstimatorCommand::type_name(),
         ]
@@ -96,7 +104,7 @@ fn type_names_are_explicit_and_crate_independent() {
 #[test]
 fn descriptions_tile_every_sample_type() {
     use ipc_types::schema::{check_tiling, Described, FieldType, Scalar};
-    assert_eq!(SAMPLE_TYPES.len(), 10);
+    assert_eq!(SAMPLE_TYPES.len(), 11);
     for desc in SAMPLE_TYPES {
         check_tiling(desc, 0).unwrap();
         assert_eq!(desc.fields[0].name, "header", "{}", desc.name);

@@ -140,9 +140,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let cfg = Config::load(args.config.as_ref())?;
     let (ctx, mut heartbeat) = args.common.start("cms-cds-solver")?;
     let states = ctx.subscriber::<RobotState>(&ROBOT_STATE)?;
-    let estimates = ctx.subscriber::<StiffnessEstimate>(&STIFFNESS)?;
+    // Read as the latest samples: only robot/state wakes the solver.
+    let estimates = ctx.polled::<StiffnessEstimate>(&STIFFNESS)?;
     let targets = ctx.publisher::<JointTarget>(&SOLVER_CMS_CDS)?;
-    let mocap = ctx.subscriber::<MocapFrame>(&MOCAP)?;
+    let mocap = ctx.polled::<MocapFrame>(&MOCAP)?;
     let mut reference = TeleopReference::new(cfg.reference.registration().map_err(|(_, r)| r)?);
     let waitset = ctx.waitset()?;
     let _guard = waitset
@@ -172,6 +173,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     println!("{}: {:?}, waiting for robot/state", ctx.name, cfg.variant);
 
     try_run_waitset(&waitset, Duration::from_millis(100), |_| {
+        let woken_ns = monotonic_ns();
         // The newest estimate, if it is usable; else keep the last one.
         if let Some(e) = estimates.latest()? {
             if let Some(k) = spd(&e.k_h) {
@@ -241,7 +243,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                         };
                         t.header.stamp_ns = now;
                         t.header.origin_ns = s.header.origin_ns;
-                        targets.send(t)?;
+                        t.woken_ns = woken_ns;
+                        targets.publish(t, true)?;
                         counters[sc::STEPS] += 1;
                         counters[sc::FROZEN] += step.frozen as u64;
                         counters[sc::COMPUTE_NS_LAST] = now - t0;
@@ -251,6 +254,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
+        targets.maintain()?;
         heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
         Ok(())
     })?;

@@ -52,6 +52,8 @@ enum Samples {
 }
 
 const RATE_HZ: f64 = EmgGenerator::RATE_HZ;
+/// Samples per wake-up: 1 ms of the 2 kHz stream.
+const FRAME: u64 = 2;
 
 fn main() -> std::process::ExitCode {
     teleimp_runtime::run_main("emg-acquisition", run)
@@ -76,7 +78,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (ctx, mut heartbeat) = args.common.start("emg-acquisition")?;
     let publisher = ctx.publisher::<EmgSample>(&EMG)?;
     let now = monotonic_ns();
-    let mut clock = match &samples {
+    let clock = match &samples {
         Samples::Sim(..) => {
             println!(
                 "{}: simulated operator (seed {}) at {RATE_HZ} Hz",
@@ -94,40 +96,52 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
     };
 
+    // One wake-up per 1 ms frame of the 2 kHz stream: the samples due by then are published
+    // in order, each stamped with its own due time, and the estimator is woken once.
+    let mut clock = clock.in_frames(FRAME);
     let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
-    while !shutdown::requested() {
-        let tick = clock.wait();
-        counters[ac::GAPS] += tick.skipped;
-        let t = clock.time_s(tick.index);
-        let raw = match &mut samples {
-            Samples::Sim(sim) => {
-                let (operator, generator) = &mut **sim;
-                let (c, f) = Operator::script(t);
-                generator.sample(&operator.activations(c, f), &operator.mvc)
-            }
-            Samples::Replay(cursor) => match cursor.sample(t) {
-                Some((raw, gap)) => {
-                    counters[ac::GAPS] += gap as u64;
-                    raw
+    'run: while !shutdown::requested() {
+        let now = clock.wait_frame();
+        let mut published = 0;
+        while clock.next_due_ns() <= now {
+            let tick = clock.tick_at(now);
+            counters[ac::GAPS] += tick.skipped;
+            let t = clock.time_s(tick.index);
+            let raw = match &mut samples {
+                Samples::Sim(sim) => {
+                    let (operator, generator) = &mut **sim;
+                    let (c, f) = Operator::script(t);
+                    generator.sample(&operator.activations(c, f), &operator.mvc)
                 }
-                None if args.replay.repeat => {
-                    counters[ac::LOOPS] += 1;
-                    cursor.rewind();
-                    clock = SampleClock::new(RATE_HZ, monotonic_ns());
-                    continue;
-                }
-                None => break,
-            },
-        };
-        counters[ac::LATE] += tick.late as u64;
-        let mut s = EmgSample {
-            raw,
-            ..Default::default()
-        };
-        s.header.stamp_ns = monotonic_ns();
-        s.header.origin_ns = s.header.stamp_ns;
-        publisher.send(s)?;
-        counters[ac::SAMPLES] += 1;
+                Samples::Replay(cursor) => match cursor.sample(t) {
+                    Some((raw, gap)) => {
+                        counters[ac::GAPS] += gap as u64;
+                        raw
+                    }
+                    None if args.replay.repeat => {
+                        counters[ac::LOOPS] += 1;
+                        cursor.rewind();
+                        clock = SampleClock::new(RATE_HZ, monotonic_ns()).in_frames(FRAME);
+                        break;
+                    }
+                    None => break 'run,
+                },
+            };
+            counters[ac::LATE] += tick.late as u64;
+            let mut s = EmgSample {
+                raw,
+                ..Default::default()
+            };
+            s.header.stamp_ns = tick.due_ns;
+            s.header.origin_ns = tick.due_ns;
+            publisher.publish(s, false)?;
+            published += 1;
+            counters[ac::SAMPLES] += 1;
+        }
+        if published > 0 {
+            publisher.notify()?;
+        }
+        publisher.maintain()?;
         heartbeat.maybe_send(process_state::RUNNING, counters[ac::SAMPLES], counters)?;
     }
     println!(

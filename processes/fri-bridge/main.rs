@@ -289,7 +289,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         ctx.subscriber(&SOLVER_CMS_CDS)?,
     ];
     let mut targets: [Option<JointTarget>; 2] = [None; 2];
-    let ft = ctx.subscriber::<Wrench>(&FT)?;
+    // Read as the latest sample each tick: only robot-sim's measurements wake the bridge.
+    let ft = ctx.polled::<Wrench>(&FT)?;
     let mut last_ft: Option<Wrench> = None;
     let mut switch = SoftSwitch::new(SwitchParams {
         f_0: cfg.switch.f_0,
@@ -302,7 +303,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     // The Cartesian baseline's robot model, stiffness source and joint-velocity estimate.
     let model = teleimp_robot_model::lwr4plus_with(cfg.cartesian.payload.payload()?);
     let mut model_data = teleimp_robot_model::LwrData::default();
-    let estimates = ctx.subscriber::<StiffnessEstimate>(&STIFFNESS)?;
+    let estimates = ctx.polled::<StiffnessEstimate>(&STIFFNESS)?;
     let default_k_h = spd_6x6(
         cfg.cartesian
             .default_k_h
@@ -317,6 +318,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut x_hold: Option<nalgebra::Isometry3<f64>> = None;
 
     let socket = UdpSocket::bind(cfg.bind).map_err(|e| format!("cannot bind {}: {e}", cfg.bind))?;
+    teleimp_runtime::udp::enable_rx_timestamps(&socket)?;
     // The timeout only bounds how long a shutdown request or a heartbeat waits when no
     // robot is sending; measurements wake the loop at once.
     socket.set_read_timeout(Some(Duration::from_millis(100)))?;
@@ -324,6 +326,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     let budget_ns = cfg.deadline_budget_us * 1000;
     let mut rx = [0u8; 2048];
+    let mut spare = [0u8; 2048];
     let mut tx = [0u8; CMD_SIZE];
     let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
     let mut last_q: Option<[f64; 7]> = None;
@@ -331,13 +334,29 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut last_error_report = 0u64;
 
     while !shutdown::requested() {
-        heartbeat.maybe_send(process_state::RUNNING, counters[bc::ANSWERED], counters)?;
-        let (n, robot) = match socket.recv_from(&mut rx) {
-            Ok(v) => v,
-            Err(e) if teleimp_runtime::is_transient(&e) => continue,
+        let mut got = match teleimp_runtime::udp::recv_stamped(&socket, &mut rx, false) {
+            Ok(r) => r,
+            Err(e) if teleimp_runtime::is_transient(&e) => {
+                heartbeat.maybe_send(process_state::RUNNING, counters[bc::ANSWERED], counters)?;
+                continue;
+            }
             Err(e) => return Err(format!("receiving on {}: {e}", cfg.bind).into()),
         };
-        let recv_ns = monotonic_ns();
+        // After a stall several measurements may be queued: answer the newest only (the
+        // robot counts the older ones as missed whatever the bridge does).
+        loop {
+            match teleimp_runtime::udp::recv_stamped(&socket, &mut spare, true) {
+                Ok(newer) => {
+                    counters[bc::STALE_SKIPPED] += 1;
+                    core::mem::swap(&mut rx, &mut spare);
+                    got = newer;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) if teleimp_runtime::is_transient(&e) => break,
+                Err(e) => return Err(format!("receiving on {}: {e}", cfg.bind).into()),
+            }
+        }
+        let (n, robot, recv_ns) = (got.len, got.from, got.read_ns);
         let msr = match Measurement::decode(&rx[..n]) {
             Ok(m) => m,
             Err(e) => {
@@ -353,8 +372,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             }
         };
 
-        state_pub.send(robot_state(&msr, recv_ns))?;
+        // The time-critical part: state out, wait for the targets, answer. Connection
+        // maintenance, observers and the heartbeat come after the answer.
+        state_pub.publish(robot_state(&msr, recv_ns), true)?;
         let state_published_ns = monotonic_ns();
+        let mut target_rx_ns = [0u64; 2];
 
         // Wait for this tick's solver targets, within the budget.
         let deadline = recv_ns + budget_ns;
@@ -365,8 +387,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             .each_ref()
             .map(|s| commanding && s.publisher_count() > 0);
         loop {
-            for (s, t) in solvers.iter().zip(targets.iter_mut()) {
+            for ((s, t), rx_ns) in solvers
+                .iter()
+                .zip(targets.iter_mut())
+                .zip(&mut target_rx_ns)
+            {
                 if let Some(new) = s.latest()? {
+                    if new.header.origin_ns == recv_ns {
+                        *rx_ns = monotonic_ns();
+                    }
                     *t = Some(new);
                 }
             }
@@ -508,6 +537,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         // Ask the KRL program for the configured mode (it changes only in monitor mode).
         cmd.krl.int[0] = mode as i32;
         cmd.encode(&mut tx);
+        let answer_ready_ns = monotonic_ns();
         if let Err(e) = socket.send_to(&tx, robot) {
             counters[bc::SEND_ERRORS] += 1;
             eprintln!("{name}: cannot answer {robot}: {e}");
@@ -540,6 +570,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         command.header.stamp_ns = sent_ns;
         command.header.origin_ns = recv_ns;
         command_pub.send(command)?;
+        let fresh_stamp = |i: usize, f: fn(&JointTarget) -> u64| {
+            targets[i]
+                .filter(|t| t.header.origin_ns == recv_ns)
+                .map_or(0, |t| f(&t))
+        };
         let mut trace = LoopTrace {
             fri_seq: msr.header.send_seq as u64,
             recv_ns,
@@ -549,11 +584,19 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             latency_ns: sent_ns - recv_ns,
             flags: flags_out | safety | mode_flags,
             deadline_misses: counters[bc::DEADLINE_MISSES],
+            kernel_rx_ns: got.kernel_ns,
+            solver_woken_ns: [0, 1].map(|i| fresh_stamp(i, |t| t.woken_ns)),
+            solver_done_ns: [0, 1].map(|i| fresh_stamp(i, |t| t.header.stamp_ns)),
+            target_rx_ns,
+            answer_ready_ns,
+            stale_skipped: counters[bc::STALE_SKIPPED],
             ..Default::default()
         };
         trace.header.stamp_ns = sent_ns;
         trace.header.origin_ns = recv_ns;
         trace_pub.send(trace)?;
+        state_pub.maintain()?;
+        heartbeat.maybe_send(process_state::RUNNING, counters[bc::ANSWERED], counters)?;
     }
     println!(
         "{name}: stopped after {} answers, {} bad datagrams ignored, {} deadline misses",

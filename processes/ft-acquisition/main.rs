@@ -26,8 +26,6 @@
 //! the heartbeat (ipc_types::ft_counters), the first of each kind also printed.
 
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
-use std::os::fd::AsFd;
-use std::time::Duration;
 
 use clap::{Args as ClapArgs, Parser, ValueEnum};
 use ipc_types::services::FT;
@@ -219,6 +217,7 @@ impl Netft {
         let local = SocketAddr::new(local_ip, args.local_port);
         let socket = UdpSocket::bind(local).map_err(|e| format!("cannot bind {local}: {e}"))?;
         socket.set_nonblocking(true)?;
+        teleimp_runtime::udp::enable_rx_timestamps(&socket)?;
         let scale = Scale::new(args.counts_per_force, args.counts_per_torque)
             .map_err(|e| format!("--counts-per-force / --counts-per-torque: {e}"))?;
         println!(
@@ -290,13 +289,15 @@ impl Netft {
     fn drain(&mut self) -> std::io::Result<()> {
         let mut rx = [0u8; 2048];
         loop {
-            let (n, from) = match self.socket.recv_from(&mut rx) {
-                Ok(r) => r,
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(()),
-                Err(e) if teleimp_runtime::is_transient(&e) => continue,
-                Err(e) => return Err(e),
-            };
-            let now = monotonic_ns();
+            let (n, from, now) =
+                match teleimp_runtime::udp::recv_stamped(&self.socket, &mut rx, true) {
+                    // The record's arrival in the kernel: it waited in the socket until the
+                    // sample was due.
+                    Ok(r) => (r.len, r.from, r.kernel_ns),
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(()),
+                    Err(e) if teleimp_runtime::is_transient(&e) => continue,
+                    Err(e) => return Err(e),
+                };
             match self.client.accept(&from, &rx[..n]) {
                 Ok(r) => {
                     self.mean.add(&r.ft);
@@ -340,20 +341,13 @@ impl Netft {
 }
 
 impl Source for Netft {
+    /// Sleeps until the sample is due, then takes the records that arrived meanwhile (the
+    /// sensor streams at 1 kHz; waking for each record would cost five wake-ups a sample).
     fn wait_until(&mut self, due_ns: u64) -> std::io::Result<()> {
-        loop {
-            let now = monotonic_ns();
-            self.watchdog(now);
-            if now >= due_ns {
-                return Ok(());
-            }
-            if teleimp_runtime::wait_readable(
-                self.socket.as_fd(),
-                Duration::from_nanos(due_ns - now),
-            )? {
-                self.drain()?;
-            }
-        }
+        ipc_types::clock::sleep_until_ns(due_ns);
+        self.drain()?;
+        self.watchdog(monotonic_ns());
+        Ok(())
     }
 
     fn sample(&mut self, _t: f64) -> Next {

@@ -112,7 +112,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (ctx, mut heartbeat) = args.common.start("min-effort-solver")?;
     let states = ctx.subscriber::<RobotState>(&ROBOT_STATE)?;
     let targets = ctx.publisher::<JointTarget>(&SOLVER_MIN_EFFORT)?;
-    let mocap = ctx.subscriber::<MocapFrame>(&MOCAP)?;
+    let mocap = ctx.polled::<MocapFrame>(&MOCAP)?;
     let mut reference = TeleopReference::new(cfg.reference.registration().map_err(|(_, r)| r)?);
     let waitset = ctx.waitset()?;
     let _guard = waitset
@@ -136,6 +136,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     println!("{}: waiting for robot/state", ctx.name);
 
     try_run_waitset(&waitset, Duration::from_millis(100), |_| {
+        let woken_ns = monotonic_ns();
         if let Some(s) = states.latest()? {
             ticks += 1;
             if s.fri_state != fri_state::COMMAND {
@@ -180,13 +181,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     };
                     t.header.stamp_ns = now;
                     t.header.origin_ns = s.header.origin_ns;
-                    targets.send(t)?;
+                    t.woken_ns = woken_ns;
+                    targets.publish(t, true)?;
                     counters[sc::STEPS] += 1;
                     counters[sc::COMPUTE_NS_LAST] = now - t0;
                     counters[sc::COMPUTE_NS_MAX] = counters[sc::COMPUTE_NS_MAX].max(now - t0);
                 }
             }
         }
+        targets.maintain()?;
         heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
         Ok(())
     })?;

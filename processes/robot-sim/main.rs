@@ -22,10 +22,13 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
-use ipc_types::{monotonic_ns, process_state, robot_sim_counters as rc};
+use ipc_types::services::TRACE_ROBOT;
+use ipc_types::{
+    monotonic_ns, process_state, robot_sim_counters as rc, robot_trace_flags as tf, RobotTrace,
+};
 use serde::Deserialize;
 use teleimp_fri::robot::{QualityThresholds, Transition};
-use teleimp_fri::{Measurement, Quality, MSR_SIZE};
+use teleimp_fri::{Measurement, Quality, State, MSR_SIZE};
 use teleimp_netft::{Command, Scale, Server};
 use teleimp_robot_model::PayloadConfig;
 use teleimp_runtime::{config, shutdown, ProcessArgs};
@@ -472,6 +475,79 @@ fn main() -> std::process::ExitCode {
     teleimp_runtime::run_main("robot-sim", run)
 }
 
+/// Closes the open cycle (a miss if it went unanswered), steps the robot, and completes
+/// the cycle's trace with what happened and the totals.
+fn close_cycle(
+    name: &str,
+    robot: &mut Kuka<PegInHole>,
+    trace: &mut RobotTrace,
+    before: (State, Quality),
+    totals: &mut RobotTrace,
+    sim_faults: &mut u64,
+) {
+    let (transition, fault) = robot.end_cycle();
+    let session = robot.session();
+    let c = session.counters();
+    match transition {
+        Transition::EnteredCommand => {
+            trace.flags |= tf::ENTERED_COMMAND;
+            println!(
+                "{name}: command mode, {:?} control (quality {:?})",
+                session.control_mode(),
+                session.quality()
+            )
+        }
+        Transition::DroppedToMonitor(quality) => println!(
+            "{name}: quality {quality:?}, robot stopped, monitor mode ({} missing, {} late answers so far)",
+            c.missing(),
+            c.late
+        ),
+        Transition::None => {}
+    }
+    if before.0 == State::Command && session.state() != State::Command {
+        trace.flags |= tf::DROPPED_TO_MONITOR;
+        totals.drops_to_monitor += 1;
+    }
+    if before.1 != session.quality() {
+        trace.flags |= tf::QUALITY_CHANGED;
+        totals.quality_changes += 1;
+    }
+    if fault {
+        *sim_faults += 1;
+        eprintln!("{name}: the simulation became non-finite: state reset, robot stopped");
+    }
+    trace.flags |= if trace.answer_ns != 0 {
+        tf::ANSWERED
+    } else {
+        tf::MISSED
+    };
+    totals.cycles = c.measurements;
+    totals.late = c.late;
+    totals.missing = c.missing();
+    trace.header.stamp_ns = trace.send_ns;
+    trace.header.origin_ns = trace.send_ns;
+    trace.fri_state = session.state() as u64;
+    trace.fri_quality = session.quality() as u64;
+    trace.late = totals.late;
+    trace.missing = totals.missing;
+    trace.overruns = totals.overruns;
+    trace.drops_to_monitor = totals.drops_to_monitor;
+    trace.quality_changes = totals.quality_changes;
+    trace.cycles = totals.cycles;
+}
+
+/// The next pending datagram, without waiting; None when the socket is drained.
+fn receive(
+    socket: &UdpSocket,
+    rx: &mut [u8],
+) -> std::io::Result<Option<teleimp_runtime::udp::Received>> {
+    match teleimp_runtime::udp::recv_stamped(socket, rx, true) {
+        Ok(r) => Ok(Some(r)),
+        Err(e) if teleimp_runtime::is_transient(&e) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let mut cfg = Config::load(args.config.as_ref())?;
@@ -536,76 +612,95 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         power: 0x7f,
         ..Default::default()
     };
+    let traces = ctx.publisher::<RobotTrace>(&TRACE_ROBOT)?;
+    teleimp_runtime::udp::enable_rx_timestamps(&socket)?;
     let mut tx = [0u8; MSR_SIZE];
     let mut rx = [0u8; 2048];
     let started = monotonic_ns();
-    let mut deadline = started + period_ns;
-    let (mut overruns, mut sim_faults) = (0u64, 0u64);
+    // A measurement sent later than this after it was due is robot-sim's own overrun (its
+    // host stalled): the remote is still judged from the moment it was actually sent.
+    let overrun_ns = period_ns / 4;
+    let mut due = started + period_ns;
+    let mut totals = RobotTrace::default();
+    let mut sim_faults = 0u64;
+    let on_datagram = |robot: &mut Kuka<PegInHole>, bytes: &[u8], in_window: bool| match robot
+        .on_datagram_at(bytes, in_window)
+    {
+        Event::ModeChanged(mode) => println!("{name}: control mode {mode:?}"),
+        Event::ModeRefused(mode) => {
+            println!("{name}: refused a change to {mode:?}: only in monitor mode")
+        }
+        Event::Stopped(why) => println!("{name}: {why}: robot stopped, monitor mode"),
+        Event::Invalid(e) if robot.session().counters().bad_answers <= 5 => {
+            eprintln!("{name}: ignored answer: {e}")
+        }
+        _ => {}
+    };
 
+    // One wake-up per cycle, at the tick: the answer to the last measurement is read then,
+    // judged by its arrival in the kernel (it waited in the socket), the cycle is closed and
+    // the robot stepped, and the next measurement goes out.
+    let mut open: Option<(RobotTrace, (State, Quality))> = None;
     while !shutdown::requested() {
-        let send_ns = monotonic_ns();
-        robot.begin_cycle(&mut msr, (send_ns - started) as f64 * 1e-9);
+        ipc_types::clock::sleep_until_ns(due);
+        let woke_ns = monotonic_ns();
+
+        if let Some((mut trace, before)) = open.take() {
+            // The answer window: one period from the moment the measurement went out.
+            let window_end = trace.send_ns + period_ns;
+            loop {
+                while let Some(r) = receive(&socket, &mut rx)? {
+                    let was_answered = robot.session().answered();
+                    on_datagram(&mut robot, &rx[..r.len], r.kernel_ns <= window_end);
+                    if !was_answered && robot.session().answered() {
+                        trace.answer_ns = r.kernel_ns;
+                        trace.round_trip_ns = r.kernel_ns.saturating_sub(trace.send_ns);
+                    }
+                }
+                let now = monotonic_ns();
+                if robot.session().answered() || now >= window_end {
+                    break;
+                }
+                teleimp_runtime::wait_readable(
+                    socket.as_fd(),
+                    Duration::from_nanos(window_end - now),
+                )?;
+            }
+            close_cycle(
+                &name,
+                &mut robot,
+                &mut trace,
+                before,
+                &mut totals,
+                &mut sim_faults,
+            );
+            if let Some(ft) = netft.as_mut() {
+                ft.cycle(&name, &robot.sim);
+            }
+            traces.publish(trace, false)?;
+        }
+
+        let before = (robot.session().state(), robot.session().quality());
+        robot.begin_cycle(&mut msr, (monotonic_ns() - started) as f64 * 1e-9);
         msr.encode(&mut tx);
         if let Err(e) = socket.send_to(&tx, cfg.remote) {
             eprintln!("{name}: cannot send the measurement: {e}");
         }
-
-        // Wait for the answer until the next measurement is due.
-        loop {
-            let now = monotonic_ns();
-            if now >= deadline {
-                break;
-            }
-            if !teleimp_runtime::wait_readable(
-                socket.as_fd(),
-                Duration::from_nanos(deadline - now),
-            )? {
-                continue;
-            }
-            let n = match socket.recv_from(&mut rx) {
-                Ok((n, _)) => n,
-                Err(e) if teleimp_runtime::is_transient(&e) => continue,
-                Err(e) => return Err(e.into()),
-            };
-            match robot.on_datagram(&rx[..n]) {
-                Event::ModeChanged(mode) => println!("{name}: control mode {mode:?}"),
-                Event::ModeRefused(mode) => {
-                    println!("{name}: refused a change to {mode:?}: only in monitor mode")
-                }
-                Event::Stopped(why) => println!("{name}: {why}: robot stopped, monitor mode"),
-                Event::Invalid(e) if robot.session().counters().bad_answers <= 5 => {
-                    eprintln!("{name}: ignored answer: {e}")
-                }
-                _ => {}
-            }
+        let send_ns = monotonic_ns();
+        let mut trace = RobotTrace {
+            fri_seq: msr.header.send_seq as u64,
+            due_ns: due,
+            send_ns,
+            ..Default::default()
+        };
+        if woke_ns > due + overrun_ns {
+            trace.flags |= tf::OVERRUN;
+            totals.overruns += 1;
         }
+        open = Some((trace, before));
 
-        let (transition, fault) = robot.end_cycle();
+        traces.maintain()?;
         let session = robot.session();
-        match transition {
-            Transition::EnteredCommand => println!(
-                "{name}: command mode, {:?} control (quality {:?})",
-                session.control_mode(),
-                session.quality()
-            ),
-            Transition::DroppedToMonitor(quality) => {
-                let c = session.counters();
-                println!(
-                    "{name}: quality {quality:?}, robot stopped, monitor mode ({} missing, {} late answers so far)",
-                    c.missing(),
-                    c.late
-                );
-            }
-            Transition::None => {}
-        }
-        if fault {
-            sim_faults += 1;
-            eprintln!("{name}: the simulation became non-finite: state reset, robot stopped");
-        }
-        if let Some(ft) = netft.as_mut() {
-            ft.cycle(&name, &robot.sim);
-        }
-
         let c = session.counters();
         let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
         counters[rc::MEASUREMENTS] = c.measurements;
@@ -619,6 +714,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         counters[rc::CONTROL_MODE] = session.control_mode() as u64;
         counters[rc::MODE_REFUSALS] = session.mode_refusals();
         counters[rc::SIM_FAULTS] = sim_faults;
+        counters[rc::OVERRUNS] = totals.overruns;
+        counters[rc::DROPS_TO_MONITOR] = totals.drops_to_monitor;
         if let Some(ft) = &netft {
             counters[rc::NETFT_RECORDS] = ft.records;
             counters[rc::NETFT_REQUESTS] = ft.requests;
@@ -626,19 +723,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         heartbeat.maybe_send(process_state::RUNNING, c.measurements, counters)?;
 
-        deadline += period_ns;
+        due += period_ns;
         let now = monotonic_ns();
-        if now > deadline + period_ns {
-            // The process was not scheduled for more than a cycle: resynchronise instead of
-            // sending a burst of catch-up measurements.
-            overruns += 1;
-            deadline = now + period_ns;
+        if now > due + period_ns {
+            // Not scheduled for more than a cycle: resynchronise instead of sending a burst
+            // of catch-up measurements (the next one goes out at once, as an overrun).
+            due = now;
         }
     }
     let c = robot.session().counters();
     println!(
-        "{name}: stopped after {} measurements: {} answered in time, {} late, {} missing, {} bad, {} overruns",
-        c.measurements, c.answers_ok, c.late, c.missing(), c.bad_answers, overruns
+        "{name}: stopped after {} measurements: {} answered in time, {} late, {} missing, {} bad, {} overruns, {} drops to monitor mode",
+        c.measurements, c.answers_ok, c.late, c.missing(), c.bad_answers, totals.overruns, totals.drops_to_monitor
     );
     if let Some(ft) = &netft {
         println!(

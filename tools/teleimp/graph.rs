@@ -88,6 +88,34 @@ pub struct ProcessSpec {
     /// stiffness estimator). The supervisor gives each instance its `--instance` id.
     #[serde(default)]
     pub hot_swap: bool,
+    /// SCHED_FIFO priority 1..=99 (passed as --rt-priority); the process applies it when
+    /// permitted and reports a refusal, and runs at SCHED_OTHER then.
+    #[serde(default)]
+    pub priority: Option<i32>,
+    /// CPUs to pin the process to (--cpus).
+    #[serde(default)]
+    pub cpus: Vec<usize>,
+    /// Lock the process's memory (--mlockall).
+    #[serde(default)]
+    pub mlockall: bool,
+}
+
+impl ProcessSpec {
+    /// The real-time flags of the process's command line.
+    pub fn realtime_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(p) = self.priority {
+            a.extend(["--rt-priority".to_string(), p.to_string()]);
+        }
+        if !self.cpus.is_empty() {
+            let cpus: Vec<String> = self.cpus.iter().map(|c| c.to_string()).collect();
+            a.extend(["--cpus".to_string(), cpus.join(",")]);
+        }
+        if self.mlockall {
+            a.push("--mlockall".to_string());
+        }
+        a
+    }
 }
 
 fn default_max_restarts() -> u32 {
@@ -220,6 +248,31 @@ fn check(file: GraphFile, origin: PathBuf, dir: PathBuf) -> Result<Graph, Config
                 return Err(bad(
                     format!("process[{i}].after[{j}]"),
                     format!("'{dep}' is not a process listed before '{}'", p.name),
+                ));
+            }
+        }
+        if let Some(prio) = p.priority {
+            if !(1..=99).contains(&prio) {
+                return Err(bad(
+                    format!("process[{i}].priority"),
+                    format!("{prio}: a SCHED_FIFO priority is 1..=99"),
+                ));
+            }
+        }
+        if let Some(c) = p.cpus.iter().find(|&&c| c >= 1024) {
+            return Err(bad(
+                format!("process[{i}].cpus"),
+                format!("CPU {c}: at most 1023"),
+            ));
+        }
+        for flag in ["--rt-priority", "--cpus", "--mlockall"] {
+            if p.args
+                .iter()
+                .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
+            {
+                return Err(bad(
+                    format!("process[{i}].args"),
+                    format!("{flag}: use the process's priority, cpus and mlockall keys"),
                 ));
             }
         }

@@ -1,13 +1,47 @@
-//! `teleimp latency`: the robot loop's latency (measurement received -> answer sent) from
-//! trace/loop, with deadline misses and robot-sim's count of late and missing answers.
+//! `teleimp latency`: what the robot loop does to the robot, over one window.
+//!
+//! - The loop's hops from the stamps carried in trace/loop (and the solvers' targets):
+//!   robot -> bridge woken -> state published -> each solver woken -> computed -> read by
+//!   the bridge -> answer ready -> sent.
+//! - robot-sim's own view from trace/robot: the answer round trip by kernel stamps, late and
+//!   missing answers, its own overruns, quality changes and drops to monitor mode with their
+//!   times.
+//! - With `--baseline`, a plain iceoryx2 publish + notify -> WaitSet ping-pong between two
+//!   helper processes (`teleimp ping-pong`) at 1 kHz in the same window, at the bridge's
+//!   scheduling policy, and the loop's ratio to it.
+//!
+//! All readers poll (every 10 ms, the queues hold a second): measuring wakes nobody at 1 kHz.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::io::Write;
-use std::time::{Duration, Instant};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
 
-use ipc_types::services::{HEARTBEAT, TRACE_LOOP};
-use ipc_types::{robot_sim_counters as rc, Heartbeat, LoopTrace};
+use clap::{Args, ValueEnum};
+use iceoryx2::prelude::CallbackProgression;
+use ipc_types::schema::Described;
+use ipc_types::services::{
+    ServiceSpec, HEARTBEAT, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP, TRACE_ROBOT,
+};
+use ipc_types::{
+    command_flags as cf, monotonic_ns, robot_trace_flags as tf, Heartbeat, JointTarget, LoopTrace,
+    RobotTrace,
+};
+use serde::Serialize;
 use teleimp_runtime::{shutdown, Context};
+
+#[derive(Args, Debug, Clone)]
+pub struct LatencyArgs {
+    /// Length of the measurement window, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also run the raw iceoryx2 ping-pong baseline in the same window.
+    #[arg(long)]
+    pub baseline: bool,
+}
 
 /// Percentile of sorted `v` by the nearest-rank method.
 pub fn percentile(sorted: &[u64], p: f64) -> u64 {
@@ -19,105 +53,640 @@ pub fn percentile(sorted: &[u64], p: f64) -> u64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
-pub fn latency(prefix: &str, seconds: f64) -> Result<(), Box<dyn std::error::Error>> {
-    crate::with_node("latency", prefix, |ctx| measure(ctx, prefix, seconds))
+/// p50 / p99 / p99.9 / max of a set of durations, in us.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Stats {
+    pub n: usize,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p99_9_us: f64,
+    pub max_us: f64,
 }
 
-fn measure(ctx: &Context, prefix: &str, seconds: f64) -> Result<(), Box<dyn std::error::Error>> {
-    let traces = ctx.subscriber::<LoopTrace>(&TRACE_LOOP)?;
-    let heartbeats = ctx.subscriber::<Heartbeat>(&HEARTBEAT)?;
-    let waitset = ctx.waitset()?;
-    let _g1 = waitset
-        .attach_notification(&traces)
-        .map_err(|e| format!("cannot attach to the WaitSet: {e:?}"))?;
-    let _g2 = waitset
-        .attach_notification(&heartbeats)
-        .map_err(|e| format!("cannot attach to the WaitSet: {e:?}"))?;
-
-    let mut latencies: Vec<u64> = Vec::with_capacity((seconds * 1100.0) as usize);
-    let mut first: Option<LoopTrace> = None;
-    let mut last: Option<LoopTrace> = None;
-    let mut lost_traces = 0u64;
-    let mut sims: HashMap<u64, (Heartbeat, Heartbeat)> = HashMap::new();
-    let t0 = Instant::now();
-    let end = t0 + Duration::from_secs_f64(seconds);
-    let mut next_progress = 1;
-    eprint!("measuring the robot loop for {seconds} s ");
-    while let Some(left) = end.checked_duration_since(Instant::now()) {
-        if shutdown::requested() {
-            break;
+impl Stats {
+    pub fn of(mut v: Vec<u64>) -> Self {
+        v.sort_unstable();
+        let us = |p: f64| percentile(&v, p) as f64 / 1000.0;
+        Self {
+            n: v.len(),
+            p50_us: us(50.0),
+            p90_us: us(90.0),
+            p99_us: us(99.0),
+            p99_9_us: us(99.9),
+            max_us: v.last().map_or(0.0, |&m| m as f64 / 1000.0),
         }
-        waitset
-            .wait_and_process_once_with_timeout(
-                |_| iceoryx2::prelude::CallbackProgression::Continue,
-                left.min(Duration::from_millis(100)),
-            )
-            .map_err(|e| format!("WaitSet failed: {e:?}"))?;
-        traces.receive_all(|t| {
-            if let Some(prev) = last {
-                lost_traces += t.header.seq.saturating_sub(prev.header.seq + 1);
+    }
+}
+
+/// robot-sim's view of the window.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RobotView {
+    pub cycles: u64,
+    pub round_trip: Stats,
+    pub late: u64,
+    pub missing: u64,
+    pub overruns: u64,
+    pub quality_changes: u64,
+    pub drops_to_monitor: u64,
+    /// Seconds from the window's start.
+    pub drop_times_s: Vec<f64>,
+}
+
+/// Everything one window showed.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Report {
+    pub seconds: f64,
+    pub ticks: u64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p99_9_us: f64,
+    pub max_us: f64,
+    pub deadline_misses: u64,
+    pub stale_skipped: u64,
+    pub trace_samples_lost: u64,
+    pub hops: BTreeMap<String, Stats>,
+    pub solver_compute: BTreeMap<String, Stats>,
+    /// None: no trace/robot (a real robot); then late/missing below come from robot-sim's
+    /// heartbeat if any, else are 0.
+    pub robot: Option<RobotView>,
+    pub late: u64,
+    pub missing: u64,
+    pub overruns: u64,
+    pub drops_to_monitor: u64,
+    pub baseline: Option<Stats>,
+    pub baseline_p50_us: Option<f64>,
+    pub baseline_p99_9_us: Option<f64>,
+    pub ratio_p50: Option<f64>,
+    pub ratio_p99_9: Option<f64>,
+}
+
+/// The hops of one tick, in loop order: (name, start, end); a hop counts where both
+/// stamps are set.
+fn hops(t: &LoopTrace) -> [(&'static str, u64, u64); 11] {
+    [
+        ("01 robot -> bridge woken", t.kernel_rx_ns, t.recv_ns),
+        (
+            "02 bridge receive -> state published",
+            t.recv_ns,
+            t.state_published_ns,
+        ),
+        (
+            "03 state published -> min-effort woken",
+            t.state_published_ns,
+            t.solver_woken_ns[0],
+        ),
+        (
+            "04 min-effort woken -> computed",
+            t.solver_woken_ns[0],
+            t.solver_done_ns[0],
+        ),
+        (
+            "05 min-effort computed -> read by bridge",
+            t.solver_done_ns[0],
+            t.target_rx_ns[0],
+        ),
+        (
+            "06 state published -> cms-cds woken",
+            t.state_published_ns,
+            t.solver_woken_ns[1],
+        ),
+        (
+            "07 cms-cds woken -> computed",
+            t.solver_woken_ns[1],
+            t.solver_done_ns[1],
+        ),
+        (
+            "08 cms-cds computed -> read by bridge",
+            t.solver_done_ns[1],
+            t.target_rx_ns[1],
+        ),
+        (
+            "09 state published -> targets in",
+            t.state_published_ns,
+            if t.solver_woken_ns.iter().any(|&w| w != 0) {
+                t.targets_ns
+            } else {
+                0
+            },
+        ),
+        (
+            "10 targets in -> answer ready",
+            t.targets_ns,
+            t.answer_ready_ns,
+        ),
+        ("11 answer ready -> sent", t.answer_ready_ns, t.sent_ns),
+    ]
+}
+
+/// Counter difference that survives a restart of the counting process (the counter
+/// starting over) without underflowing: a fall counts from zero.
+fn delta(first: u64, last: u64) -> u64 {
+    if last >= first {
+        last - first
+    } else {
+        last
+    }
+}
+
+/// What was collected over the window.
+#[derive(Debug, Default)]
+pub struct Window {
+    pub start_ns: u64,
+    pub loops: Vec<LoopTrace>,
+    /// The last trace/robot sample before the window (the counters' baseline), if any.
+    pub robot_before: Option<RobotTrace>,
+    pub robot: Vec<RobotTrace>,
+    pub targets: [Vec<JointTarget>; 2],
+    /// robot-sim heartbeats (first, last) per pid, for a robot-sim without trace/robot.
+    pub sim_heartbeats: BTreeMap<u64, (Heartbeat, Heartbeat)>,
+}
+
+/// Turns a window into its report (pure: unit-tested below).
+pub fn summarize(w: &Window, baseline: Option<Stats>) -> Report {
+    let mut r = Report::default();
+    let loops = &w.loops;
+    r.ticks = loops.len() as u64;
+    if let (Some(a), Some(b)) = (loops.first(), loops.last()) {
+        r.seconds = b.recv_ns.saturating_sub(a.recv_ns) as f64 * 1e-9;
+        r.stale_skipped = delta(a.stale_skipped, b.stale_skipped);
+    }
+    r.trace_samples_lost = loops
+        .windows(2)
+        .map(|p| p[1].header.seq.saturating_sub(p[0].header.seq + 1))
+        .sum();
+    let total = Stats::of(loops.iter().map(|t| t.latency_ns).collect());
+    (r.p50_us, r.p90_us, r.p99_us, r.p99_9_us, r.max_us) = (
+        total.p50_us,
+        total.p90_us,
+        total.p99_us,
+        total.p99_9_us,
+        total.max_us,
+    );
+    r.deadline_misses = loops
+        .iter()
+        .filter(|t| t.flags & (cf::MISSED_MIN_EFFORT | cf::MISSED_CMS_CDS) != 0)
+        .count() as u64;
+    let mut per_hop: BTreeMap<&str, Vec<u64>> = BTreeMap::new();
+    for t in loops {
+        for (name, a, b) in hops(t) {
+            if a != 0 && b != 0 {
+                per_hop.entry(name).or_default().push(b.saturating_sub(a));
             }
-            first.get_or_insert(*t);
-            last = Some(*t);
-            latencies.push(t.latency_ns);
+        }
+    }
+    r.hops = per_hop
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), Stats::of(v)))
+        .collect();
+    r.hops
+        .insert("12 loop: receive -> answer sent".into(), total);
+    for (name, targets) in ["min-effort", "cms-cds"].iter().zip(&w.targets) {
+        if !targets.is_empty() {
+            r.solver_compute.insert(
+                name.to_string(),
+                Stats::of(targets.iter().map(|t| t.compute_ns).collect()),
+            );
+        }
+    }
+
+    if let Some(last) = w.robot.last() {
+        let base = w.robot_before.or(w.robot.first().copied()).unwrap_or(*last);
+        let mut v = RobotView {
+            cycles: w.robot.len() as u64,
+            round_trip: Stats::of(
+                w.robot
+                    .iter()
+                    .filter(|t| t.flags & tf::ANSWERED != 0)
+                    .map(|t| t.round_trip_ns)
+                    .collect(),
+            ),
+            ..Default::default()
+        };
+        // Totals per robot-sim run: a restart (cycles falling) starts a new baseline.
+        let mut prev = base;
+        for t in &w.robot {
+            if t.cycles < prev.cycles {
+                prev = RobotTrace::default();
+            }
+            v.late += delta(prev.late, t.late);
+            v.missing += delta(prev.missing, t.missing);
+            v.overruns += delta(prev.overruns, t.overruns);
+            v.quality_changes += delta(prev.quality_changes, t.quality_changes);
+            prev = *t;
+        }
+        for t in &w.robot {
+            if t.flags & tf::DROPPED_TO_MONITOR != 0 {
+                v.drops_to_monitor += 1;
+                v.drop_times_s
+                    .push(t.send_ns.saturating_sub(w.start_ns) as f64 * 1e-9);
+            }
+        }
+        (r.late, r.missing, r.overruns, r.drops_to_monitor) =
+            (v.late, v.missing, v.overruns, v.drops_to_monitor);
+        r.robot = Some(v);
+    } else {
+        use ipc_types::robot_sim_counters as rc;
+        for (a, b) in w.sim_heartbeats.values() {
+            r.late += delta(a.counters[rc::LATE], b.counters[rc::LATE]);
+            r.missing += delta(a.counters[rc::MISSING], b.counters[rc::MISSING]);
+            r.overruns += delta(a.counters[rc::OVERRUNS], b.counters[rc::OVERRUNS]);
+            r.drops_to_monitor += delta(
+                a.counters[rc::DROPS_TO_MONITOR],
+                b.counters[rc::DROPS_TO_MONITOR],
+            );
+        }
+    }
+    if let Some(b) = baseline {
+        r.baseline_p50_us = Some(b.p50_us);
+        r.baseline_p99_9_us = Some(b.p99_9_us);
+        if b.p50_us > 0.0 && b.p99_9_us > 0.0 && r.ticks > 0 {
+            r.ratio_p50 = Some(r.p50_us / b.p50_us);
+            r.ratio_p99_9 = Some(r.p99_9_us / b.p99_9_us);
+        }
+        r.baseline = Some(b);
+    }
+    r
+}
+
+pub fn latency(prefix: &str, args: &LatencyArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let (window, baseline) = crate::with_node("latency", prefix, |ctx| collect(ctx, prefix, args))?;
+    if window.loops.is_empty() {
+        return Err(format!(
+            "no trace/loop sample of graph '{prefix}' in {} s: is fri-bridge running and a robot sending?",
+            args.seconds
+        )
+        .into());
+    }
+    let report = summarize(&window, baseline);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+fn collect(
+    ctx: &Context,
+    prefix: &str,
+    args: &LatencyArgs,
+) -> Result<(Window, Option<Stats>), Box<dyn std::error::Error>> {
+    let loops = ctx.polled::<LoopTrace>(&TRACE_LOOP)?;
+    let robot = ctx.polled::<RobotTrace>(&TRACE_ROBOT)?;
+    let targets = [
+        ctx.polled::<JointTarget>(&SOLVER_MIN_EFFORT)?,
+        ctx.polled::<JointTarget>(&SOLVER_CMS_CDS)?,
+    ];
+    let heartbeats = ctx.polled::<Heartbeat>(&HEARTBEAT)?;
+    let waitset = ctx.waitset()?;
+    let _tick = waitset
+        .attach_interval(Duration::from_millis(10))
+        .map_err(|e| format!("cannot attach an interval to the WaitSet: {e:?}"))?;
+
+    let mut w = Window {
+        start_ns: monotonic_ns(),
+        ..Default::default()
+    };
+    let mut helpers = if args.baseline {
+        // The bridge's scheduling, so the baseline runs as the loop does.
+        let mut bridge = None;
+        let until = monotonic_ns() + 500_000_000;
+        while bridge.is_none() && monotonic_ns() < until {
+            std::thread::sleep(Duration::from_millis(20));
+            heartbeats.receive_all(|h| {
+                if h.name() == "fri-bridge" {
+                    bridge = Some(h.pid);
+                }
+            })?;
+        }
+        Some(Baseline::start(prefix, args.seconds, bridge)?)
+    } else {
+        None
+    };
+    let end_ns = w.start_ns + (args.seconds * 1e9) as u64;
+    let mut next_progress = w.start_ns + 1_000_000_000;
+    if !args.json {
+        eprint!("measuring the robot loop for {} s ", args.seconds);
+    }
+    let mut failure: Option<Box<dyn std::error::Error>> = None;
+    let drain = |w: &mut Window| -> Result<(), teleimp_runtime::IceoryxError> {
+        let start = w.start_ns;
+        loops.receive_all(|t| {
+            if t.recv_ns >= start {
+                w.loops.push(*t)
+            }
         })?;
+        robot.receive_all(|t| {
+            if t.send_ns >= start {
+                w.robot.push(*t)
+            } else {
+                w.robot_before = Some(*t)
+            }
+        })?;
+        for (sub, v) in targets.iter().zip(w.targets.iter_mut()) {
+            sub.receive_all(|t| {
+                if t.header.stamp_ns >= start {
+                    v.push(*t)
+                }
+            })?;
+        }
         heartbeats.receive_all(|h| {
             if h.name() == "robot-sim" {
-                sims.entry(h.pid)
+                w.sim_heartbeats
+                    .entry(h.pid)
                     .and_modify(|e| e.1 = *h)
                     .or_insert((*h, *h));
             }
         })?;
-        if t0.elapsed().as_secs() >= next_progress {
-            next_progress += 1;
+        Ok(())
+    };
+    while monotonic_ns() < end_ns && !shutdown::requested() {
+        waitset
+            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .map_err(|e| format!("WaitSet failed: {e:?}"))?;
+        if let Err(e) = drain(&mut w) {
+            failure = Some(e.into());
+            break;
+        }
+        if !args.json && monotonic_ns() >= next_progress {
+            next_progress += 1_000_000_000;
             eprint!(".");
             let _ = std::io::stderr().flush();
         }
     }
-    eprintln!();
-    let (Some(first), Some(last)) = (first, last) else {
-        return Err(format!(
-            "no trace/loop sample of graph '{prefix}' in {seconds} s: is fri-bridge running and a robot sending?"
-        )
-        .into());
+    if !args.json {
+        eprintln!();
+    }
+    let baseline = match helpers.as_mut() {
+        Some(h) => Some(h.finish()?),
+        None => None,
     };
-    latencies.sort_unstable();
-    let us = |ns: u64| ns as f64 / 1000.0;
-    let span = (last.recv_ns - first.recv_ns) as f64 * 1e-9;
-    println!(
-        "loop latency (measurement received -> answer sent), {} ticks over {:.1} s ({:.0} Hz):",
-        latencies.len(),
-        span,
-        (latencies.len().saturating_sub(1)) as f64 / span.max(1e-9)
-    );
-    println!("  p50 {:>8.1} us", us(percentile(&latencies, 50.0)));
-    println!("  p90 {:>8.1} us", us(percentile(&latencies, 90.0)));
-    println!("  p99 {:>8.1} us", us(percentile(&latencies, 99.0)));
-    println!("  p99.9 {:>6.1} us", us(percentile(&latencies, 99.9)));
-    println!("  max {:>8.1} us", us(*latencies.last().unwrap_or(&0)));
-    println!(
-        "deadline misses (solver later than the budget): {}",
-        last.deadline_misses - first.deadline_misses
-    );
-    println!("trace samples not seen by this reader: {lost_traces}");
-    if sims.is_empty() {
-        println!("robot-sim: no heartbeat seen (real robot?)");
+    match failure {
+        Some(e) => Err(e),
+        None => Ok((w, baseline)),
     }
-    for (pid, (a, b)) in sims {
+}
+
+fn print_report(r: &Report) {
+    println!(
+        "robot loop over {:.1} s: {} ticks ({:.0} Hz), all times in us",
+        r.seconds,
+        r.ticks,
+        r.ticks.saturating_sub(1) as f64 / r.seconds.max(1e-9)
+    );
+    println!(
+        "  {:<42} {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "hop", "p50", "p99", "p99.9", "max", "ticks"
+    );
+    let row = |name: &str, s: &Stats| {
         println!(
-            "robot-sim (pid {pid}): {} late and {} missing answers during the window ({} late, {} missing since start)",
-            b.counters[rc::LATE] - a.counters[rc::LATE],
-            b.counters[rc::MISSING] - a.counters[rc::MISSING],
-            b.counters[rc::LATE],
-            b.counters[rc::MISSING],
-        );
+            "  {:<42} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8}",
+            name, s.p50_us, s.p99_us, s.p99_9_us, s.max_us, s.n
+        )
+    };
+    for (name, s) in &r.hops {
+        row(&name[3..], s);
     }
+    for (name, s) in &r.solver_compute {
+        row(&format!("{name} compute (JointTarget.compute_ns)"), s);
+    }
+    println!(
+        "deadline misses (a solver later than the budget): {} of {} ticks; stale measurements skipped: {}; trace samples lost: {}",
+        r.deadline_misses, r.ticks, r.stale_skipped, r.trace_samples_lost
+    );
+    match &r.robot {
+        Some(v) => {
+            println!("robot-sim (its own view, trace/robot): {} cycles", v.cycles);
+            row("answer round trip (kernel stamps)", &v.round_trip);
+            println!(
+                "  late answers {}, missing answers {}, robot-sim overruns {} (its own host stalling, not charged to the remote)",
+                v.late, v.missing, v.overruns
+            );
+            let times: Vec<String> = v.drop_times_s.iter().map(|t| format!("+{t:.3} s")).collect();
+            println!(
+                "  quality changes {}, drops to monitor mode {}{}",
+                v.quality_changes,
+                v.drops_to_monitor,
+                if times.is_empty() {
+                    String::new()
+                } else {
+                    format!(" at {}", times.join(", "))
+                }
+            );
+        }
+        None => println!(
+            "robot: no trace/robot (a real robot?): late {}, missing {} from robot-sim heartbeats if any",
+            r.late, r.missing
+        ),
+    }
+    if let Some(b) = &r.baseline {
+        row("baseline: iceoryx2 ping-pong round trip", b);
+        if let (Some(a), Some(c)) = (r.ratio_p50, r.ratio_p99_9) {
+            println!("  loop / baseline: p50 x{a:.2}, p99.9 x{c:.2}");
+        }
+    }
+}
+
+/// Role of a `teleimp ping-pong` helper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Role {
+    Ping,
+    Pong,
+}
+
+const PING: ServiceSpec = ServiceSpec {
+    name: "baseline/ping",
+    sample: <JointTarget as Described>::DESC,
+    rate_hz: 1000,
+    history: 0,
+    buffer: 4,
+    max_publishers: 1,
+    max_subscribers: 2,
+    max_nodes: 4,
+};
+const PONG: ServiceSpec = ServiceSpec {
+    name: "baseline/pong",
+    ..PING
+};
+
+/// The two helper processes of `--baseline`.
+struct Baseline {
+    ping: Child,
+    pong: Child,
+}
+
+impl Baseline {
+    fn start(prefix: &str, seconds: f64, bridge: Option<u64>) -> Result<Self, String> {
+        let own = format!(
+            "{}bl{}",
+            if prefix.is_empty() { "" } else { "-" },
+            std::process::id()
+        );
+        let private = format!("{}{own}", &prefix[..prefix.len().min(32 - own.len())]);
+        let exe = std::env::current_exe().map_err(|e| format!("cannot find teleimp: {e}"))?;
+        let priority = bridge.and_then(fifo_priority);
+        let spawn = |role: &str, extra: f64| {
+            let mut c = Command::new(&exe);
+            c.args(["ping-pong", "--role", role, "--prefix", &private])
+                .arg("--seconds")
+                .arg(format!("{}", seconds + extra))
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped());
+            if let Some(p) = priority {
+                c.arg("--rt-priority").arg(p.to_string());
+            }
+            c.spawn()
+                .map_err(|e| format!("cannot start {} ping-pong: {e}", exe.display()))
+        };
+        let pong = spawn("pong", 1.0)?;
+        std::thread::sleep(Duration::from_millis(100));
+        let ping = spawn("ping", 0.0)?;
+        Ok(Self { ping, pong })
+    }
+
+    fn finish(&mut self) -> Result<Stats, Box<dyn std::error::Error>> {
+        let mut out = String::new();
+        if let Some(mut o) = self.ping.stdout.take() {
+            std::io::Read::read_to_string(&mut o, &mut out)?;
+        }
+        let status = self.ping.wait()?;
+        let _ = self.pong.kill();
+        let _ = self.pong.wait();
+        if !status.success() {
+            return Err(format!("the baseline's ping helper failed ({status})").into());
+        }
+        Ok(serde_json::from_str::<BaselineOut>(out.trim())?.into())
+    }
+}
+
+impl Drop for Baseline {
+    fn drop(&mut self) {
+        for c in [&mut self.ping, &mut self.pong] {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+#[derive(Serialize, serde::Deserialize)]
+struct BaselineOut {
+    n: usize,
+    p50_us: f64,
+    p90_us: f64,
+    p99_us: f64,
+    p99_9_us: f64,
+    max_us: f64,
+    missing: u64,
+}
+
+impl From<BaselineOut> for Stats {
+    fn from(b: BaselineOut) -> Self {
+        Stats {
+            n: b.n,
+            p50_us: b.p50_us,
+            p90_us: b.p90_us,
+            p99_us: b.p99_us,
+            p99_9_us: b.p99_9_us,
+            max_us: b.max_us,
+        }
+    }
+}
+
+/// SCHED_FIFO priority of `pid`, if it runs under SCHED_FIFO.
+fn fifo_priority(pid: u64) -> Option<i32> {
+    let pid = pid as libc::pid_t;
+    // SAFETY: plain syscalls on another process, reading into a struct we own.
+    unsafe {
+        if libc::sched_getscheduler(pid) != libc::SCHED_FIFO {
+            return None;
+        }
+        let mut p = libc::sched_param { sched_priority: 0 };
+        (libc::sched_getparam(pid, &mut p) == 0).then_some(p.sched_priority)
+    }
+}
+
+/// `teleimp ping-pong`: one side of the baseline. The ping side publishes a sample every
+/// millisecond (absolute schedule) and waits for the pong side's answer; it prints the
+/// round trips' statistics as one JSON line.
+pub fn ping_pong(
+    prefix: &str,
+    role: Role,
+    seconds: f64,
+    rt_priority: Option<i32>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let ctx = Context::new(&format!("ping-pong-{}", std::process::id()), prefix)?;
+    for outcome in teleimp_runtime::realtime::apply(&teleimp_runtime::realtime::Settings {
+        priority: rt_priority,
+        ..Default::default()
+    }) {
+        eprintln!("ping-pong: real-time {outcome}");
+    }
+    let (rx_spec, tx_spec) = match role {
+        Role::Ping => (&PONG, &PING),
+        Role::Pong => (&PING, &PONG),
+    };
+    let rx = ctx.subscriber::<JointTarget>(rx_spec)?;
+    let tx = ctx.publisher::<JointTarget>(tx_spec)?;
+    let end = monotonic_ns() + (seconds * 1e9) as u64;
+    let fd = [rx.raw_fd()];
+    if role == Role::Pong {
+        while monotonic_ns() < end && !shutdown::requested() {
+            if teleimp_runtime::wait_any_readable(&fd, Duration::from_millis(100))? {
+                if let Some(s) = rx.latest()? {
+                    tx.publish(s, true)?;
+                }
+            }
+        }
+        return Ok(());
+    }
+    let mut trips = Vec::with_capacity((seconds * 1000.0) as usize + 1);
+    let mut missing = 0;
+    let mut due = monotonic_ns() + 1_000_000;
+    while due < end && !shutdown::requested() {
+        ipc_types::clock::sleep_until_ns(due);
+        let mut s = JointTarget::default();
+        let t0 = monotonic_ns();
+        s.header.origin_ns = t0;
+        tx.publish(s, true)?;
+        let deadline = t0 + 900_000;
+        loop {
+            let now = monotonic_ns();
+            if now >= deadline {
+                missing += 1;
+                break;
+            }
+            teleimp_runtime::wait_any_readable(&fd, Duration::from_nanos(deadline - now))?;
+            if rx.latest()?.is_some_and(|r| r.header.origin_ns == t0) {
+                trips.push(monotonic_ns() - t0);
+                break;
+            }
+        }
+        tx.maintain()?;
+        due += 1_000_000;
+        let now = monotonic_ns();
+        if now > due {
+            due = now + 1_000_000 - (now - due) % 1_000_000;
+        }
+    }
+    let s = Stats::of(trips);
+    let out = BaselineOut {
+        n: s.n,
+        p50_us: s.p50_us,
+        p90_us: s.p90_us,
+        p99_us: s.p99_us,
+        p99_9_us: s.p99_9_us,
+        max_us: s.max_us,
+        missing,
+    };
+    println!("{}", serde_json::to_string(&out)?);
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
-    use super::percentile;
+    use super::*;
 
     #[test]
     fn nearest_rank_percentiles() {
@@ -127,5 +696,72 @@ mod tests {
         assert_eq!(percentile(&v, 100.0), 1000);
         assert_eq!(percentile(&[7], 99.0), 7);
         assert_eq!(percentile(&[], 50.0), 0);
+    }
+
+    fn robot(cycles: u64, late: u64, missing: u64, flags: u64) -> RobotTrace {
+        RobotTrace {
+            cycles,
+            late,
+            missing,
+            flags,
+            send_ns: 1_000_000_000 + cycles * 1_000_000,
+            round_trip_ns: 50_000,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn counters_never_underflow_and_survive_a_restart() {
+        let w = Window {
+            start_ns: 1_000_000_000,
+            loops: vec![LoopTrace::default(); 3],
+            robot_before: Some(robot(100, 10, 5, tf::ANSWERED)),
+            robot: vec![
+                robot(101, 12, 5, tf::MISSED | tf::DROPPED_TO_MONITOR),
+                robot(102, 12, 6, tf::ANSWERED),
+                // robot-sim restarted: its totals start over.
+                robot(1, 1, 0, tf::ANSWERED),
+                robot(2, 1, 0, tf::ANSWERED),
+            ],
+            ..Default::default()
+        };
+        let r = summarize(&w, None);
+        assert_eq!((r.late, r.missing, r.drops_to_monitor), (3, 1, 1));
+        let v = r.robot.unwrap();
+        assert_eq!(v.drop_times_s, vec![0.101]);
+        assert_eq!(v.round_trip.n, 3);
+        assert_eq!(delta(5, 2), 2);
+    }
+
+    #[test]
+    fn hops_and_misses_come_from_the_stamps() {
+        let t = LoopTrace {
+            kernel_rx_ns: 100,
+            recv_ns: 110,
+            state_published_ns: 130,
+            solver_woken_ns: [150, 0],
+            solver_done_ns: [160, 0],
+            target_rx_ns: [175, 0],
+            targets_ns: 180,
+            answer_ready_ns: 190,
+            sent_ns: 200,
+            latency_ns: 90,
+            flags: cf::MISSED_CMS_CDS,
+            ..Default::default()
+        };
+        let w = Window {
+            loops: vec![t],
+            ..Default::default()
+        };
+        let r = summarize(&w, Some(Stats::of(vec![45_000])));
+        let hop = |k: &str| r.hops.iter().find(|(n, _)| n.contains(k)).unwrap().1.p50_us;
+        assert_eq!(hop("robot -> bridge woken"), 0.010);
+        assert_eq!(hop("min-effort woken -> computed"), 0.010);
+        assert_eq!(hop("state published -> targets in"), 0.050);
+        assert!(!r.hops.keys().any(|k| k.contains("cms-cds woken ->")));
+        assert_eq!(r.deadline_misses, 1);
+        assert_eq!(r.ratio_p50, Some(0.09 / 45.0));
+        // No trace/robot and no heartbeat: nothing is invented.
+        assert_eq!((r.late, r.missing, r.robot), (0, 0, None));
     }
 }

@@ -96,14 +96,25 @@ enum Cmd {
         /// The process's name in the graph.
         name: String,
     },
-    /// Measure the robot loop's latency (FRI measurement received -> answer sent).
+    /// Measure the robot loop over a window: each hop's latency, and what the robot saw.
     ///
-    /// Prints p50, p90, p99, p99.9 and max over the window, the solver deadline misses, and
-    /// robot-sim's count of late and missing answers.
-    Latency {
-        /// Length of the measurement window.
-        #[arg(long, default_value_t = 10.0)]
+    /// From the stamps in trace/loop: robot -> bridge woken -> state published -> each
+    /// solver woken -> computed -> read by the bridge -> answer ready -> sent (p50, p99,
+    /// p99.9, max), the solvers' compute time and the deadline misses. From robot-sim's
+    /// trace/robot: the answer round trip by kernel stamps, late and missing answers,
+    /// robot-sim's own overruns, quality changes and drops to monitor mode with their times.
+    /// --baseline also runs a plain iceoryx2 ping-pong between two helper processes at 1 kHz
+    /// in the same window and prints the loop's ratio to it. --json prints one object.
+    Latency(latency::LatencyArgs),
+    /// One side of `teleimp latency --baseline` (started by it).
+    #[command(hide = true)]
+    PingPong {
+        #[arg(long, value_enum)]
+        role: latency::Role,
+        #[arg(long)]
         seconds: f64,
+        #[arg(long)]
+        rt_priority: Option<i32>,
     },
     /// Print the robot model at one configuration: pose and Jacobian of a frame, gravity
     /// torques tau_g, their derivative H = d tau_g/dq and the mass matrix M.
@@ -170,12 +181,17 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Cmd::Experiment(e) => experiment::run(e),
         Cmd::Calibrate(a) => calibrate::run(a),
         Cmd::Estimate(a) => estimate::run(a),
-        Cmd::Latency { seconds } => {
-            if !(seconds > 0.0 && seconds <= 3600.0) {
+        Cmd::Latency(args) => {
+            if !(args.seconds > 0.0 && args.seconds <= 3600.0) {
                 return Err("--seconds must be within 0..=3600".into());
             }
-            latency::latency(&cli.prefix, seconds)
+            latency::latency(&cli.prefix, &args)
         }
+        Cmd::PingPong {
+            role,
+            seconds,
+            rt_priority,
+        } => latency::ping_pong(&cli.prefix, role, seconds, rt_priority),
         Cmd::Model(args) => model::model(args),
         Cmd::Record(args) => record::run(args, &cli.prefix),
         Cmd::Replay(args) => replay::run(args, &cli.prefix),

@@ -112,19 +112,22 @@ fn details(h: &Heartbeat) -> String {
         )
     } else if name.starts_with("robot-sim") {
         format!(
-            "answers {}, late {}, missing {}, bad {}",
+            "answers {}, late {}, missing {}, bad {}, overruns {}, drops to monitor {}",
             c[rs::ANSWERS_OK],
             c[rs::LATE],
             c[rs::MISSING],
-            c[rs::BAD_ANSWERS]
+            c[rs::BAD_ANSWERS],
+            c[rs::OVERRUNS],
+            c[rs::DROPS_TO_MONITOR]
         )
     } else if name.starts_with("fri-bridge") {
         format!(
-            "answered {}, deadline misses {}, safety {}, bad {}",
+            "answered {}, deadline misses {}, safety {}, bad {}, stale skipped {}",
             c[fb::ANSWERED],
             c[fb::DEADLINE_MISSES],
             c[fb::SAFETY_INTERVENTIONS],
-            c[fb::BAD_DATAGRAMS]
+            c[fb::BAD_DATAGRAMS],
+            c[fb::STALE_SKIPPED]
         )
     } else if name.ends_with("-solver") {
         format!(

@@ -258,7 +258,10 @@ impl Sup {
             .map_err(|e| format!("cannot open {}: {e}", log.display()))?;
         let err = out.try_clone()?;
         let mut cmd = Command::new(binary);
-        cmd.args(args).arg("--name").arg(&spec.name);
+        cmd.args(args)
+            .args(spec.realtime_args())
+            .arg("--name")
+            .arg(&spec.name);
         let instance = if spec.hot_swap {
             self.next_instance += 1;
             cmd.arg("--instance").arg(self.next_instance.to_string());
@@ -929,8 +932,29 @@ fn start_all(sup: &mut Sup, ports: &Ports) -> Result<(), Error> {
             s.started.elapsed().as_millis(),
             s.log.display()
         );
+        if let Some(note) = scheduling_note(s.pid(), &s.spec) {
+            println!("  {:<20} {note}", "");
+        }
     }
     Ok(())
+}
+
+/// What became of a process's SCHED_FIFO priority, once, where one was asked for: applied,
+/// or refused (the process runs at SCHED_OTHER; its log says why).
+fn scheduling_note(pid: u64, spec: &ProcessSpec) -> Option<String> {
+    let want = spec.priority?;
+    // SAFETY: plain syscalls on a child process, reading into a struct we own.
+    let (policy, prio) = unsafe {
+        let mut p = libc::sched_param { sched_priority: 0 };
+        let policy = libc::sched_getscheduler(pid as libc::pid_t);
+        libc::sched_getparam(pid as libc::pid_t, &mut p);
+        (policy, p.sched_priority)
+    };
+    Some(if policy == libc::SCHED_FIFO && prio == want {
+        format!("SCHED_FIFO priority {want}")
+    } else {
+        format!("SCHED_FIFO priority {want} refused: runs at SCHED_OTHER (its log says why)")
+    })
 }
 
 /// True while `pid` exists and is not a zombie.

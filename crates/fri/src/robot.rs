@@ -226,8 +226,16 @@ impl RobotSession {
         self.send_seq
     }
 
-    /// Classifies a datagram received during the open cycle.
+    /// Classifies a datagram received during the open cycle that arrived within it.
     pub fn on_datagram(&mut self, bytes: &[u8]) -> Answer {
+        self.on_datagram_at(bytes, true)
+    }
+
+    /// Classifies a datagram; `in_window` says whether it arrived (by the kernel's stamp)
+    /// before the cycle's answer window closed. An answer to the open cycle that arrived
+    /// after its window is late, even if it is read before the cycle is closed: the robot
+    /// judges the remote by when its answer came, not by when the robot got to read it.
+    pub fn on_datagram_at(&mut self, bytes: &[u8], in_window: bool) -> Answer {
         let cmd = match Command::decode(bytes) {
             Ok(cmd) => cmd,
             Err(e) => {
@@ -235,10 +243,10 @@ impl RobotSession {
                 return Answer::Invalid(e);
             }
         };
-        if cmd.header.refl_seq == self.send_seq && self.cycle_open {
-            if self.answered {
-                return Answer::Duplicate;
-            }
+        if cmd.header.refl_seq == self.send_seq && self.answered {
+            return Answer::Duplicate;
+        }
+        if cmd.header.refl_seq == self.send_seq && self.cycle_open && in_window {
             self.answered = true;
             self.counters.answers_ok += 1;
             Answer::InTime(cmd)
@@ -248,6 +256,11 @@ impl RobotSession {
             self.counters.late += 1;
             Answer::Late
         }
+    }
+
+    /// True once the open cycle has its answer.
+    pub fn answered(&self) -> bool {
+        self.answered
     }
 
     /// Closes the cycle: records a miss if it went unanswered, updates quality and state.
@@ -399,11 +412,24 @@ mod tests {
         assert_eq!(s.on_datagram(&answer(second)), Answer::Duplicate);
         assert!(matches!(s.on_datagram(&[0u8; 10]), Answer::Invalid(_)));
         s.end_cycle();
+        // A second answer after the cycle closed is still a duplicate, not late.
+        assert_eq!(s.on_datagram(&answer(second)), Answer::Duplicate);
         let c = s.counters();
         assert_eq!(
             (c.misses, c.late, c.missing(), c.answers_ok, c.bad_answers),
             (1, 1, 0, 1, 1)
         );
+    }
+
+    #[test]
+    fn an_answer_that_arrived_after_its_window_is_late_even_if_read_in_the_cycle() {
+        let mut s = RobotSession::new(thresholds());
+        let seq = s.begin_cycle();
+        assert_eq!(s.on_datagram_at(&answer(seq), false), Answer::Late);
+        assert!(!s.answered());
+        s.end_cycle();
+        let c = s.counters();
+        assert_eq!((c.misses, c.late, c.missing(), c.answers_ok), (1, 1, 0, 0));
     }
 
     #[test]

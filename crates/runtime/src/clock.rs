@@ -42,6 +42,8 @@ pub struct SampleClock {
     rate_hz: f64,
     next: u64,
     pub max_backlog_ns: u64,
+    /// Samples per wake-up (see [`SampleClock::in_frames`]).
+    frame: u64,
 }
 
 impl SampleClock {
@@ -52,7 +54,17 @@ impl SampleClock {
             rate_hz,
             next: 0,
             max_backlog_ns: 50_000_000,
+            frame: 1,
         }
+    }
+
+    /// Takes the samples `frame` at a time: [`SampleClock::wait_frame`] wakes when the last
+    /// sample of the next frame is due, and a sample is late only when taken more than a
+    /// frame after it was due. Fewer wake-ups for a fast stream (2 kHz EMG in 1 ms frames),
+    /// every sample still taken, on its own due time.
+    pub fn in_frames(mut self, frame: u64) -> Self {
+        self.frame = frame.max(1);
+        self
     }
 
     /// Starts with the sample due first at or after `now_ns` (a clock joining a running
@@ -103,7 +115,7 @@ impl SampleClock {
             self.next = k;
         }
         let due_ns = self.due_ns(self.next);
-        let period_ns = (1e9 / self.rate_hz) as u64;
+        let period_ns = (self.frame as f64 * 1e9 / self.rate_hz) as u64;
         let tick = Tick {
             index: self.next,
             due_ns,
@@ -118,6 +130,14 @@ impl SampleClock {
     pub fn wait(&mut self) -> Tick {
         sleep_until_ns(self.next_due_ns());
         self.tick_at(monotonic_ns())
+    }
+
+    /// Sleeps until the last sample of the next frame is due and returns the time of
+    /// waking: take the samples with [`SampleClock::tick_at`] while
+    /// [`SampleClock::next_due_ns`] is not after it.
+    pub fn wait_frame(&mut self) -> u64 {
+        sleep_until_ns(self.due_ns(self.next + self.frame - 1));
+        monotonic_ns()
     }
 }
 
@@ -147,6 +167,22 @@ mod tests {
         let t = c.tick_at(1225 * ms);
         assert_eq!((t.index, t.skipped, t.late), (45, 0, false));
         assert!((c.time_s(45) - 0.225).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frames_take_every_sample_and_late_means_a_frame_late() {
+        let ms = 1_000_000;
+        let mut c = SampleClock::new(2000.0, 0).in_frames(2);
+        // Woken at the second sample's due time: both are due, neither late.
+        let now = 500_000 + 20_000;
+        let mut taken = vec![];
+        while c.next_due_ns() <= now {
+            taken.push(c.tick_at(now));
+        }
+        assert_eq!(taken.iter().map(|t| t.index).collect::<Vec<_>>(), [0, 1]);
+        assert!(taken.iter().all(|t| !t.late && t.skipped == 0));
+        // 1.2 ms after its due time a sample is more than a frame late.
+        assert!(c.tick_at(ms + 1_200_000).late);
     }
 
     #[test]

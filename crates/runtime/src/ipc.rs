@@ -63,6 +63,12 @@ pub(crate) fn err<E: fmt::Debug>(what: impl fmt::Display) -> impl FnOnce(E) -> I
     move |e| IceoryxError(format!("{what}: {e:?}"))
 }
 
+/// As [`err`], with the message built only on failure: for the per-sample paths, which
+/// must not allocate.
+fn lazy_err<E: fmt::Debug>(what: impl FnOnce() -> String) -> impl FnOnce(E) -> IceoryxError {
+    move |e| IceoryxError(format!("{}: {e:?}", what()))
+}
+
 /// The iceoryx2 configuration of a graph: the global one with a file prefix derived from
 /// the graph prefix, so every shared-memory segment and file of a graph carries its name
 /// (`iox2_PREFIX_...`) and graphs never see each other's resources.
@@ -255,7 +261,24 @@ impl Context {
         })
     }
 
+    /// A subscriber that can wake a WaitSet: the publishers notify its listener on every
+    /// send. For the input that paces the process.
     pub fn subscriber<T: Sample>(&self, spec: &ServiceSpec) -> Result<Subscriber<T>, IceoryxError> {
+        let (polled, event) = self.polled_parts::<T>(spec)?;
+        let listener = listener(&event, &polled.name)?;
+        Ok(Subscriber { polled, listener })
+    }
+
+    /// A subscriber without a listener, read as the latest sample when the process runs
+    /// anyway: publishers do not notify it (no wake-up, no syscall on their side).
+    pub fn polled<T: Sample>(&self, spec: &ServiceSpec) -> Result<Polled<T>, IceoryxError> {
+        Ok(self.polled_parts::<T>(spec)?.0)
+    }
+
+    fn polled_parts<T: Sample>(
+        &self,
+        spec: &ServiceSpec,
+    ) -> Result<(Polled<T>, EventFactory), IceoryxError> {
         let Services {
             full,
             pubsub,
@@ -266,13 +289,14 @@ impl Context {
             .buffer_size(spec.buffer)
             .create()
             .map_err(err(format!("cannot create a subscriber on '{full}'")))?;
-        let listener = listener(&event, &full)?;
-        Ok(Subscriber {
-            subscriber,
-            listener,
-            service: pubsub,
-            name: full,
-        })
+        Ok((
+            Polled {
+                subscriber,
+                service: pubsub,
+                name: full,
+            },
+            event,
+        ))
     }
 }
 
@@ -305,92 +329,88 @@ impl<T: Sample> Publisher<T> {
         self.seq.set(seq);
     }
 
-    /// Sends `value` with the next sequence number and notifies the listeners.
-    pub fn send(&self, mut value: T) -> Result<(), IceoryxError> {
+    /// Sends `value` with the next sequence number and notifies the listeners; looks for
+    /// new subscribers now and then (see [`Publisher::maintain`]).
+    pub fn send(&self, value: T) -> Result<(), IceoryxError> {
+        self.publish(value, true)?;
+        self.maintain()
+    }
+
+    /// Sends `value` with the next sequence number, notifying the listeners if `notify`,
+    /// and nothing else: no connection maintenance, for a loop's time-critical part, which
+    /// calls [`Publisher::maintain`] when its cycle has time. Without `notify` nobody is
+    /// woken: for streams that readers poll (traces).
+    pub fn publish(&self, mut value: T, notify: bool) -> Result<(), IceoryxError> {
         value.header_mut().seq = self.seq.get();
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(err(format!("cannot loan a sample on '{}'", self.name)))?;
+        let sample = self.publisher.loan_uninit().map_err(lazy_err(|| {
+            format!("cannot loan a sample on '{}'", self.name)
+        }))?;
         sample
             .write_payload(value)
             .send()
-            .map_err(err(format!("cannot send on '{}'", self.name)))?;
+            .map_err(lazy_err(|| format!("cannot send on '{}'", self.name)))?;
         self.seq.set(self.seq.get() + 1);
+        if notify {
+            self.notifier
+                .notify()
+                .map_err(lazy_err(|| format!("cannot notify on '{}'", self.name)))?;
+        }
+        Ok(())
+    }
+
+    /// Wakes the listeners once, e.g. after a frame of samples sent with
+    /// [`Publisher::publish`] without notifying.
+    pub fn notify(&self) -> Result<(), IceoryxError> {
         self.notifier
             .notify()
-            .map_err(err(format!("cannot notify on '{}'", self.name)))?;
+            .map(|_| ())
+            .map_err(lazy_err(|| format!("cannot notify on '{}'", self.name)))
+    }
+
+    /// Looks for new subscribers if [`UPDATE_CONNECTIONS_NS`] passed since the last look.
+    pub fn maintain(&self) -> Result<(), IceoryxError> {
         let now = monotonic_ns();
         if now.saturating_sub(self.last_update_ns.get()) > UPDATE_CONNECTIONS_NS {
             self.last_update_ns.set(now);
-            self.publisher
-                .update_connections()
-                .map_err(err(format!("cannot update connections on '{}'", self.name)))?;
+            self.publisher.update_connections().map_err(lazy_err(|| {
+                format!("cannot update connections on '{}'", self.name)
+            }))?;
         }
         Ok(())
     }
 }
 
-/// Receives samples of `T`; attach it to a WaitSet to be woken by each send.
-pub struct Subscriber<T: Sample> {
+/// Receives samples of `T` without being woken: see [`Context::polled`].
+pub struct Polled<T: Sample> {
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
     service: PubSubFactory<ipc::Service, T, ()>,
     name: String,
 }
 
-impl<T: Sample> fmt::Debug for Subscriber<T> {
+impl<T: Sample> fmt::Debug for Polled<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "Subscriber({})", self.name)
+        write!(f, "Polled({})", self.name)
     }
 }
 
-impl<T: Sample> FileDescriptorBased for Subscriber<T> {
-    fn file_descriptor(&self) -> &FileDescriptor {
-        self.listener.file_descriptor()
-    }
-}
-
-impl<T: Sample> SynchronousMultiplexing for Subscriber<T> {}
-
-impl<T: Sample> Subscriber<T> {
+impl<T: Sample> Polled<T> {
     pub fn name(&self) -> &str {
         &self.name
     }
 
-    /// Consumes pending wake-ups, so a WaitSet does not fire again for samples that were
-    /// already read. Every receive path calls it first.
-    fn drain_events(&self) -> Result<(), IceoryxError> {
-        self.listener
-            .try_wait(|_| {})
-            .map(|_| ())
-            .map_err(err(format!("cannot read events of '{}'", self.name)))
-    }
-
     /// Calls `f` with every pending sample, oldest first; returns how many there were.
     pub fn receive_all(&self, mut f: impl FnMut(&T)) -> Result<usize, IceoryxError> {
-        self.drain_events()?;
-        let mut n = 0;
-        while let Some(sample) = self
-            .subscriber
-            .receive()
-            .map_err(err(format!("cannot receive on '{}'", self.name)))?
-        {
-            f(sample.payload());
-            n += 1;
-        }
-        Ok(n)
+        self.receive_all_from(|_, s| f(s))
     }
 
-    /// As [`Subscriber::receive_all`], with the id of the publisher that sent each sample
+    /// As [`Polled::receive_all`], with the id of the publisher that sent each sample
     /// (several publishers may share a service, each numbering its own samples).
     pub fn receive_all_from(&self, mut f: impl FnMut(u128, &T)) -> Result<usize, IceoryxError> {
-        self.drain_events()?;
         let mut n = 0;
         while let Some(sample) = self
             .subscriber
             .receive()
-            .map_err(err(format!("cannot receive on '{}'", self.name)))?
+            .map_err(lazy_err(|| format!("cannot receive on '{}'", self.name)))?
         {
             f(sample.header().publisher_id().value(), sample.payload());
             n += 1;
@@ -414,6 +434,66 @@ impl<T: Sample> Subscriber<T> {
         Ok(last)
     }
 
+    /// Number of publishers currently connected to the service.
+    pub fn publisher_count(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+}
+
+/// Receives samples of `T`; attach it to a WaitSet to be woken by each send.
+pub struct Subscriber<T: Sample> {
+    polled: Polled<T>,
+    listener: Listener<ipc::Service>,
+}
+
+impl<T: Sample> fmt::Debug for Subscriber<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Subscriber({})", self.polled.name)
+    }
+}
+
+impl<T: Sample> FileDescriptorBased for Subscriber<T> {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        self.listener.file_descriptor()
+    }
+}
+
+impl<T: Sample> SynchronousMultiplexing for Subscriber<T> {}
+
+impl<T: Sample> Subscriber<T> {
+    pub fn name(&self) -> &str {
+        &self.polled.name
+    }
+
+    /// Consumes pending wake-ups, so a WaitSet does not fire again for samples that were
+    /// already read. Every receive path calls it first.
+    fn drain_events(&self) -> Result<(), IceoryxError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(lazy_err(|| {
+                format!("cannot read events of '{}'", self.polled.name)
+            }))
+    }
+
+    /// Calls `f` with every pending sample, oldest first; returns how many there were.
+    pub fn receive_all(&self, f: impl FnMut(&T)) -> Result<usize, IceoryxError> {
+        self.drain_events()?;
+        self.polled.receive_all(f)
+    }
+
+    /// As [`Subscriber::receive_all`], with the id of each sample's publisher.
+    pub fn receive_all_from(&self, f: impl FnMut(u128, &T)) -> Result<usize, IceoryxError> {
+        self.drain_events()?;
+        self.polled.receive_all_from(f)
+    }
+
+    /// The newest pending sample, as [`Polled::latest`].
+    pub fn latest(&self) -> Result<Option<T>, IceoryxError> {
+        self.drain_events()?;
+        self.polled.latest()
+    }
+
     /// The listener's file descriptor, readable when a sample was announced: for
     /// `wait_any_readable` with sub-millisecond deadlines.
     pub fn raw_fd(&self) -> std::os::fd::RawFd {
@@ -423,7 +503,7 @@ impl<T: Sample> Subscriber<T> {
 
     /// Number of publishers currently connected to the service.
     pub fn publisher_count(&self) -> usize {
-        self.service.dynamic_config().number_of_publishers()
+        self.polled.publisher_count()
     }
 }
 

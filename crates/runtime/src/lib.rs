@@ -24,11 +24,12 @@ mod ipc;
 pub mod realtime;
 mod request;
 pub mod shutdown;
+pub mod udp;
 
 pub use heartbeat::{HeartbeatSender, PERIOD_NS as HEARTBEAT_PERIOD_NS};
 pub use ipc::{
     cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, try_run_waitset, Context,
-    IceoryxError, Publisher, Subscriber,
+    IceoryxError, Polled, Publisher, Subscriber,
 };
 pub use request::{Client, Message, Request, Server};
 

@@ -189,7 +189,13 @@ impl<E: Environment> Kuka<E> {
 
     /// Handles a datagram received during the open cycle.
     pub fn on_datagram(&mut self, bytes: &[u8]) -> Event {
-        let cmd = match self.session.on_datagram(bytes) {
+        self.on_datagram_at(bytes, true)
+    }
+
+    /// Handles a datagram; `in_window`: it arrived before the open cycle's answer window
+    /// closed (see [`teleimp_fri::robot::RobotSession::on_datagram_at`]).
+    pub fn on_datagram_at(&mut self, bytes: &[u8], in_window: bool) -> Event {
+        let cmd = match self.session.on_datagram_at(bytes, in_window) {
             Answer::InTime(cmd) => cmd,
             Answer::Late => return Event::Late,
             Answer::Duplicate => return Event::None,

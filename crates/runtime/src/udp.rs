@@ -1,0 +1,176 @@
+//! UDP receive with the kernel's arrival time of each datagram.
+//!
+//! A 1 kHz loop judged by when its process got around to reading a datagram charges the
+//! reader's own scheduling delay to the sender. The kernel stamps each datagram when it
+//! arrives (SO_TIMESTAMPNS, CLOCK_REALTIME); [`recv_stamped`] returns that stamp on
+//! CLOCK_MONOTONIC, the clock every teleimp sample uses.
+
+use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6, UdpSocket};
+use std::os::fd::AsRawFd;
+
+use ipc_types::monotonic_ns;
+
+/// Asks the kernel to stamp every datagram received on `socket`.
+pub fn enable_rx_timestamps(socket: &UdpSocket) -> std::io::Result<()> {
+    let on: libc::c_int = 1;
+    // SAFETY: setsockopt with an int option value we own, on a descriptor we borrow.
+    let rc = unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_TIMESTAMPNS,
+            (&on as *const libc::c_int).cast(),
+            core::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// One received datagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Received {
+    pub len: usize,
+    pub from: SocketAddr,
+    /// Arrival in the kernel on CLOCK_MONOTONIC, ns; the time of the read if the kernel
+    /// gave no stamp (timestamps not enabled).
+    pub kernel_ns: u64,
+    /// When the read returned, CLOCK_MONOTONIC ns.
+    pub read_ns: u64,
+}
+
+fn realtime_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Receives one datagram into `buf`. `nonblocking`: return WouldBlock instead of waiting
+/// (for draining a socket; a blocking socket with a read timeout still times out).
+pub fn recv_stamped(
+    socket: &UdpSocket,
+    buf: &mut [u8],
+    nonblocking: bool,
+) -> std::io::Result<Received> {
+    // SAFETY: zeroed sockaddr_storage and a cmsg buffer are valid initial values.
+    let mut addr: libc::sockaddr_storage = unsafe { core::mem::zeroed() };
+    let mut control = [0u64; 8];
+    let mut iov = libc::iovec {
+        iov_base: buf.as_mut_ptr().cast(),
+        iov_len: buf.len(),
+    };
+    // SAFETY: msghdr is plain data; every pointer set below outlives the call.
+    let mut msg: libc::msghdr = unsafe { core::mem::zeroed() };
+    msg.msg_name = (&mut addr as *mut libc::sockaddr_storage).cast();
+    msg.msg_namelen = core::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr().cast();
+    msg.msg_controllen = core::mem::size_of_val(&control);
+    let flags = if nonblocking { libc::MSG_DONTWAIT } else { 0 };
+    // SAFETY: recvmsg on a descriptor we borrow, into buffers described by msg.
+    let n = unsafe { libc::recvmsg(socket.as_raw_fd(), &mut msg, flags) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let read_ns = monotonic_ns();
+    let mut kernel_ns = read_ns;
+    // SAFETY: the CMSG macros walk the control buffer the kernel filled, within
+    // msg_controllen.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts = core::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
+                let stamp = ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64;
+                // The stamp is on CLOCK_REALTIME: move it by how far the datagram is in
+                // the past (the two clocks are read within a microsecond of each other).
+                let age = realtime_ns().saturating_sub(stamp);
+                kernel_ns = monotonic_ns().saturating_sub(age).min(read_ns);
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    let from = sockaddr(&addr).ok_or_else(|| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "datagram from an address that is neither IPv4 nor IPv6",
+        )
+    })?;
+    Ok(Received {
+        len: n as usize,
+        from,
+        kernel_ns,
+        read_ns,
+    })
+}
+
+fn sockaddr(addr: &libc::sockaddr_storage) -> Option<SocketAddr> {
+    match addr.ss_family as libc::c_int {
+        libc::AF_INET => {
+            // SAFETY: the family says the storage holds a sockaddr_in.
+            let a =
+                unsafe { &*(addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in>() };
+            Some(SocketAddr::V4(SocketAddrV4::new(
+                u32::from_be(a.sin_addr.s_addr).into(),
+                u16::from_be(a.sin_port),
+            )))
+        }
+        libc::AF_INET6 => {
+            // SAFETY: the family says the storage holds a sockaddr_in6.
+            let a =
+                unsafe { &*(addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in6>() };
+            Some(SocketAddr::V6(SocketAddrV6::new(
+                a.sin6_addr.s6_addr.into(),
+                u16::from_be(a.sin6_port),
+                a.sin6_flowinfo,
+                a.sin6_scope_id,
+            )))
+        }
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_kernel_stamp_is_the_arrival_not_the_read() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        enable_rx_timestamps(&rx).unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let before = monotonic_ns();
+        tx.send_to(b"hello", rx.local_addr().unwrap()).unwrap();
+        let sent = monotonic_ns();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let mut buf = [0u8; 16];
+        let r = recv_stamped(&rx, &mut buf, true).unwrap();
+        assert_eq!(&buf[..r.len], b"hello");
+        assert_eq!(r.from, tx.local_addr().unwrap());
+        // Arrived while it was sent (give the clock conversion 1 ms), read 20 ms later.
+        assert!(r.kernel_ns + 1_000_000 >= before, "{r:?} {before}");
+        assert!(r.kernel_ns <= sent + 1_000_000, "{r:?} {sent}");
+        assert!(r.read_ns >= sent + 19_000_000, "{r:?}");
+        let e = recv_stamped(&rx, &mut buf, true).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::WouldBlock);
+    }
+
+    #[test]
+    fn ipv6_senders_are_named() {
+        let rx = UdpSocket::bind("[::1]:0").unwrap();
+        let tx = UdpSocket::bind("[::1]:0").unwrap();
+        tx.send_to(b"x", rx.local_addr().unwrap()).unwrap();
+        let mut buf = [0u8; 4];
+        let r = recv_stamped(&rx, &mut buf, false).unwrap();
+        assert_eq!(r.from, tx.local_addr().unwrap());
+        assert_eq!(r.kernel_ns, r.read_ns, "no stamps asked for: the read time");
+    }
+}
