@@ -91,12 +91,14 @@ fn five_seconds_of_fri_in_command_mode_then_clean_shutdown() {
     let report = String::from_utf8_lossy(&latency.stdout);
     for key in [
         "p50",
-        "p90",
         "p99",
         "p99.9",
         "max",
+        "loop: receive -> answer sent",
         "deadline misses",
-        "robot-sim (pid",
+        "robot-sim (its own view",
+        "answer round trip",
+        "drops to monitor mode",
     ] {
         assert!(report.contains(key), "'{key}' missing from:\n{report}");
     }

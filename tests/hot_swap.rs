@@ -237,11 +237,18 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
 
     let late = robot_after.counters[rc::LATE] - robot_before.counters[rc::LATE];
     let missing = robot_after.counters[rc::MISSING] - robot_before.counters[rc::MISSING];
+    let drops =
+        robot_after.counters[rc::DROPS_TO_MONITOR] - robot_before.counters[rc::DROPS_TO_MONITOR];
     println!(
-        "robot-sim over the 20 swaps ({:.2} s): {late} late, {missing} missing answers",
+        "robot-sim over the 20 swaps ({:.2} s): {late} late, {missing} missing answers, {drops} drops to monitor mode",
         (robot_after.header.stamp_ns - robot_before.header.stamp_ns) as f64 * 1e-9
     );
-    assert_eq!(missing, 0, "the robot loop missed answers during the swaps");
+    // What the operator feels: the robot stays in command mode through every swap.
+    assert_eq!(drops, 0, "the robot left command mode during the swaps");
+    assert_eq!(
+        robot_after.counters[rc::FRI_STATE],
+        ipc_types::fri_state::COMMAND
+    );
 
     let pid = still.pid;
     g.down();

@@ -137,3 +137,57 @@ fn a_stalled_robot_sim_is_its_own_overrun_not_the_remotes_late_answer() {
     assert_eq!(count(&r, "drops_to_monitor"), 0, "{r}");
     g.down();
 }
+
+#[test]
+fn without_the_right_to_real_time_the_graph_runs_and_says_so_once_per_process() {
+    let _exclusive = fri_loop_exclusive();
+    let prefix = unique_prefix("lat-plain");
+    let tmp = TempDir::new(&prefix);
+    let port = free_udp_port();
+    let graph = write_sim_graph(&tmp.0, port, &[]);
+    let text = std::fs::read_to_string(&graph).unwrap();
+    let text = text
+        .replace(
+            "name = \"fri-bridge\"\n",
+            "name = \"fri-bridge\"\npriority = 70\nmlockall = true\n",
+        )
+        .replace(
+            "name = \"robot-sim\"\n",
+            "name = \"robot-sim\"\npriority = 80\n",
+        );
+    std::fs::write(&graph, text).unwrap();
+    // Root without CAP_SYS_NICE (and RLIMIT_RTPRIO 0) is a plain user for SCHED_FIFO.
+    let sup = Supervisor::start_via(
+        &["setpriv", "--bounding-set=-sys_nice,-ipc_lock", "--"],
+        &graph,
+        &prefix,
+    );
+    let mut obs = Observer::new(&prefix);
+    obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
+        h.counters[rc::FRI_STATE] == ipc_types::fri_state::COMMAND
+    });
+    let lines = sup.lines.lock().unwrap().clone();
+    for (name, prio) in [("fri-bridge", 70), ("robot-sim", 80)] {
+        let refused = format!("SCHED_FIFO priority {prio} refused");
+        assert_eq!(
+            lines.iter().filter(|l| l.contains(&refused)).count(),
+            1,
+            "{name}: {lines:?}"
+        );
+        let log = String::from_utf8(teleimp(&prefix, &["logs", name]).stdout).unwrap();
+        assert_eq!(
+            log.lines()
+                .filter(|l| l.contains("real-time refused: SCHED_FIFO"))
+                .count(),
+            1,
+            "{log}"
+        );
+    }
+    drop(obs);
+    let mut sup = sup;
+    assert!(teleimp(&prefix, &["down"]).status.success());
+    assert!(sup
+        .guard
+        .stop(Duration::from_secs(10))
+        .is_some_and(|s| s.success()));
+}

@@ -326,7 +326,6 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     let budget_ns = cfg.deadline_budget_us * 1000;
     let mut rx = [0u8; 2048];
-    let mut spare = [0u8; 2048];
     let mut tx = [0u8; CMD_SIZE];
     let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
     let mut last_q: Option<[f64; 7]> = None;
@@ -334,7 +333,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut last_error_report = 0u64;
 
     while !shutdown::requested() {
-        let mut got = match teleimp_runtime::udp::recv_stamped(&socket, &mut rx, false) {
+        let first = match teleimp_runtime::udp::recv_stamped(&socket, &mut rx, false) {
             Ok(r) => r,
             Err(e) if teleimp_runtime::is_transient(&e) => {
                 heartbeat.maybe_send(process_state::RUNNING, counters[bc::ANSWERED], counters)?;
@@ -343,34 +342,40 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             Err(e) => return Err(format!("receiving on {}: {e}", cfg.bind).into()),
         };
         // After a stall several measurements may be queued: answer the newest only (the
-        // robot counts the older ones as missed whatever the bridge does).
-        loop {
-            match teleimp_runtime::udp::recv_stamped(&socket, &mut spare, true) {
-                Ok(newer) => {
-                    counters[bc::STALE_SKIPPED] += 1;
-                    core::mem::swap(&mut rx, &mut spare);
-                    got = newer;
+        // robot counts the older ones as missed whatever the bridge does). Every datagram
+        // that is not a measurement is counted and ignored.
+        let mut newest: Option<(Measurement, teleimp_runtime::udp::Received)> = None;
+        let mut next = Some(first);
+        while let Some(r) = next {
+            match Measurement::decode(&rx[..r.len]) {
+                Ok(m) => {
+                    if newest.is_some() {
+                        counters[bc::STALE_SKIPPED] += 1;
+                    }
+                    newest = Some((m, r));
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                Err(e) if teleimp_runtime::is_transient(&e) => break,
+                Err(e) => {
+                    counters[bc::BAD_DATAGRAMS] += 1;
+                    if r.read_ns.saturating_sub(last_error_report) > 1_000_000_000 {
+                        last_error_report = r.read_ns;
+                        eprintln!(
+                            "{name}: ignored datagram from {}: {e} ({} ignored so far)",
+                            r.from,
+                            counters[bc::BAD_DATAGRAMS]
+                        );
+                    }
+                }
+            }
+            next = match teleimp_runtime::udp::recv_stamped(&socket, &mut rx, true) {
+                Ok(r) => Some(r),
+                Err(e) if teleimp_runtime::is_transient(&e) => None,
                 Err(e) => return Err(format!("receiving on {}: {e}", cfg.bind).into()),
-            }
+            };
         }
-        let (n, robot, recv_ns) = (got.len, got.from, got.read_ns);
-        let msr = match Measurement::decode(&rx[..n]) {
-            Ok(m) => m,
-            Err(e) => {
-                counters[bc::BAD_DATAGRAMS] += 1;
-                if recv_ns.saturating_sub(last_error_report) > 1_000_000_000 {
-                    last_error_report = recv_ns;
-                    eprintln!(
-                        "{name}: ignored datagram from {robot}: {e} ({} ignored so far)",
-                        counters[bc::BAD_DATAGRAMS]
-                    );
-                }
-                continue;
-            }
+        let Some((msr, got)) = newest else {
+            continue;
         };
+        let (robot, recv_ns) = (got.from, got.read_ns);
 
         // The time-critical part: state out, wait for the targets, answer. Connection
         // maintenance, observers and the heartbeat come after the answer.

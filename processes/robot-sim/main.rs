@@ -1,8 +1,11 @@
 //! robot-sim: a simulated KUKA LWR 4+ controller that speaks FRI v1 over UDP.
 //!
 //! On its own 1 kHz clock (absolute deadlines, no drift) it sends a measurement to the
-//! remote and waits for the answer until the next measurement is due, exactly like the
-//! real controller. Answers in time raise FRI quality; when quality is PERFECT long enough
+//! remote and expects the answer within one period, like the real controller. It wakes once
+//! per cycle, at the tick: the answer waited in the socket and is judged by its arrival in
+//! the kernel against one period from the moment the measurement was actually sent, so
+//! robot-sim's own late wake-ups are its overruns (trace/robot), not the remote's late
+//! answers. Answers in time raise FRI quality; when quality is PERFECT long enough
 //! the simulated KRL program starts command mode, and poor quality or a limit violation
 //! drops it back to monitor mode (teleimp_fri::robot). The robot is the rigid-body model
 //! of the LWR 4+ under KUKA's control laws (position, joint impedance, Cartesian impedance,

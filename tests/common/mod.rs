@@ -122,7 +122,8 @@ hot_swap = true
 [[process]]
 name = "fri-bridge"
 binary = "{FRI_BRIDGE}"
-args = ["--bind", "127.0.0.1:{port}", "--control-mode", "joint-impedance", "--rt-priority", "60"]
+args = ["--bind", "127.0.0.1:{port}", "--control-mode", "joint-impedance"]
+priority = 60
 critical = true
 stop_last = true
 
@@ -139,7 +140,8 @@ restart = "on-failure"
 [[process]]
 name = "robot-sim"
 binary = "{ROBOT_SIM}"
-args = ["--remote", "127.0.0.1:{port}", "--netft-port", "0", "--rt-priority", "60"]
+args = ["--remote", "127.0.0.1:{port}", "--netft-port", "0"]
+priority = 60
 after = ["fri-bridge"]
 critical = true
 "#
@@ -217,7 +219,21 @@ pub struct Supervisor {
 
 impl Supervisor {
     pub fn start(graph: &Path, prefix: &str) -> Self {
-        let mut child = Command::new(TELEIMP)
+        Self::start_via(&[], graph, prefix)
+    }
+
+    /// As [`Supervisor::start`], run through `wrapper` (a program and its arguments that
+    /// then runs teleimp, e.g. setpriv); empty: teleimp itself.
+    pub fn start_via(wrapper: &[&str], graph: &Path, prefix: &str) -> Self {
+        let mut command = match wrapper.split_first() {
+            Some((program, args)) => {
+                let mut c = Command::new(program);
+                c.args(args).arg(TELEIMP);
+                c
+            }
+            None => Command::new(TELEIMP),
+        };
+        let mut child = command
             .args(["up", "--prefix", prefix])
             .arg(graph)
             .stdin(Stdio::null())
