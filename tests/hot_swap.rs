@@ -1,7 +1,7 @@
 //! `teleimp swap stiffness-estimator` under the running graph, 20 times in a row, seen by a
 //! subscriber of estimator/stiffness like the solvers': one stream with every seq exactly
-//! once and in order, the handovers no larger a step than the stream's own
-//! sample-to-sample change, each sample carrying its producer's instance id; the robot loop
+//! once and in order, each handover adding no more to the sample-to-sample change than the
+//! swap's agreement tolerance, each sample carrying its producer's instance id; the robot loop
 //! keeps answering. Then candidates that fail (a bad config, a crash on start, a different
 //! model, a process that cannot be swapped) leave the running estimator in place.
 
@@ -24,6 +24,10 @@ struct Seen {
     instance: u64,
     k_h: [f64; 36],
 }
+
+/// `teleimp swap`'s default agreement tolerance (relative Frobenius difference of K_h), which
+/// the test graph keeps.
+const SWAP_TOLERANCE: f64 = 1e-3;
 
 fn step(a: &Seen, b: &Seen) -> f64 {
     a.k_h
@@ -172,9 +176,10 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
     // One stream: every seq once, in order, across all handovers and failed swaps.
     assert!(seen.len() > 2000, "only {} estimates seen", seen.len());
     let mut handovers = Vec::new();
+    let mut excesses = Vec::new();
     let mut normal_steps = Vec::new();
     let mut normal_gaps_ms = Vec::new();
-    for w in seen.windows(2) {
+    for (i, w) in seen.windows(2).enumerate() {
         let (a, b) = (&w[0], &w[1]);
         assert_eq!(
             b.seq,
@@ -192,6 +197,21 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
                 "handover to an unexpected instance"
             );
             handovers.push((*a, *b));
+            // The stream moves on its own (the operator moves): what the handover adds is its
+            // step beyond the larger of the two neighbouring steps within one instance, and
+            // that may be at most the tolerance the candidate was warmed up against.
+            let before = if i > 0 && seen[i - 1].instance == a.instance {
+                step(&seen[i - 1], a)
+            } else {
+                0.0
+            };
+            let after = seen
+                .get(i + 2)
+                .filter(|c| c.instance == b.instance)
+                .map(|c| step(b, c))
+                .unwrap_or(0.0);
+            let k_norm = a.k_h.iter().map(|x| x * x).sum::<f64>().sqrt();
+            excesses.push((step(a, b) - before.max(after)).max(0.0) / k_norm);
         } else {
             normal_steps.push(step(a, b));
             normal_gaps_ms.push(b.stamp_ns.saturating_sub(a.stamp_ns) as f64 * 1e-6);
@@ -210,6 +230,7 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
     let jumps: Vec<f64> = handovers.iter().map(|(a, b)| step(a, b)).collect();
     let worst_jump = jumps.iter().cloned().fold(0.0, f64::max);
     let worst_gap = gaps.iter().cloned().fold(0.0, f64::max);
+    let worst_excess = excesses.iter().cloned().fold(0.0, f64::max);
     let worst_origin_gap = origin_gaps.iter().cloned().fold(0.0, f64::max);
     let normal_gap_max = normal_gaps_ms.iter().cloned().fold(0.0, f64::max);
     let normal_gap_p99 = percentile(&mut normal_gaps_ms, 0.99);
@@ -218,14 +239,17 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
          and the first of the new: median {:.3} ms, max {worst_gap:.3} ms (EMG origin max \
          {worst_origin_gap:.3} ms); elsewhere in the stream: p99 {normal_gap_p99:.3} ms, \
          max {normal_gap_max:.3} ms. K_h step at the handovers: max {worst_jump:.3} N/m, \
-         normal sample-to-sample max {normal_max:.3} N/m",
+         normal sample-to-sample max {normal_max:.3} N/m; added by a handover beyond its \
+         neighbouring steps: max {worst_excess:.2e} of ||K_h||",
         seen.len(),
         percentile(&mut gaps, 0.5),
     );
     println!("first swap:\n{}", timelines[0]);
     assert!(
-        worst_jump <= normal_max,
-        "a handover jumped {worst_jump} N/m, more than the stream's own {normal_max} N/m"
+        worst_excess <= SWAP_TOLERANCE,
+        "a handover added {worst_excess:.2e} of ||K_h|| to the stream's own step, more than \
+         the swap's tolerance {:.1e}",
+        SWAP_TOLERANCE
     );
     // 2 ms is the issue's figure; on a loaded shared machine the stream itself sometimes
     // stalls longer (its own max is printed above), and a handover may then be no worse.
