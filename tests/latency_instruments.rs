@@ -144,17 +144,30 @@ fn without_the_right_to_real_time_the_graph_runs_and_says_so_once_per_process() 
     let prefix = unique_prefix("lat-plain");
     let tmp = TempDir::new(&prefix);
     let port = free_udp_port();
-    let graph = write_sim_graph(&tmp.0, port, &[]);
-    let text = std::fs::read_to_string(&graph).unwrap();
-    let text = text
+    // The default graph itself (the file embedded in teleimp), on this test's own ports.
+    let netft_port = free_udp_port();
+    let default = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/graphs/sim.toml"),
+    )
+    .unwrap();
+    let text = default
         .replace(
-            "name = \"fri-bridge\"\n",
-            "name = \"fri-bridge\"\npriority = 70\nmlockall = true\n",
+            r#"args = ["--control-mode", "joint-impedance"]"#,
+            &format!(r#"args = ["--control-mode", "joint-impedance", "--bind", "127.0.0.1:{port}"]"#),
         )
         .replace(
             "name = \"robot-sim\"\n",
-            "name = \"robot-sim\"\npriority = 80\n",
-        );
+            &format!(
+                "name = \"robot-sim\"\nargs = [\"--remote\", \"127.0.0.1:{port}\", \"--netft-port\", \"{netft_port}\"]\n"
+            ),
+        )
+        .replace("127.0.0.1:49152", &format!("127.0.0.1:{netft_port}"));
+    assert_eq!(
+        text.matches(&format!("127.0.0.1:{port}")).count(),
+        2,
+        "{text}"
+    );
+    let graph = tmp.0.join("default.toml");
     std::fs::write(&graph, text).unwrap();
     // Root without CAP_SYS_NICE (and RLIMIT_RTPRIO 0) is a plain user for SCHED_FIFO.
     let sup = Supervisor::start_via(
@@ -167,11 +180,20 @@ fn without_the_right_to_real_time_the_graph_runs_and_says_so_once_per_process() 
         h.counters[rc::FRI_STATE] == ipc_types::fri_state::COMMAND
     });
     let lines = sup.lines.lock().unwrap().clone();
-    for (name, prio) in [("fri-bridge", 70), ("robot-sim", 80)] {
+    for (name, prio) in [
+        ("fri-bridge", 70),
+        ("robot-sim", 80),
+        ("min-effort-solver", 60),
+        ("cms-cds-solver", 60),
+    ] {
+        // The supervisor's note follows the process's own line.
         let refused = format!("SCHED_FIFO priority {prio} refused");
-        assert_eq!(
-            lines.iter().filter(|l| l.contains(&refused)).count(),
-            1,
+        let at = lines
+            .iter()
+            .position(|l| l.starts_with(&format!("  {name} ")))
+            .unwrap_or_else(|| panic!("{name} not started: {lines:?}"));
+        assert!(
+            lines.get(at + 1).is_some_and(|l| l.contains(&refused)),
             "{name}: {lines:?}"
         );
         let log = String::from_utf8(teleimp(&prefix, &["logs", name]).stdout).unwrap();
@@ -183,6 +205,11 @@ fn without_the_right_to_real_time_the_graph_runs_and_says_so_once_per_process() 
             "{log}"
         );
     }
+    assert_eq!(
+        lines.iter().filter(|l| l.contains("refused")).count(),
+        4,
+        "one note per process that asked: {lines:?}"
+    );
     drop(obs);
     let mut sup = sup;
     assert!(teleimp(&prefix, &["down"]).status.success());

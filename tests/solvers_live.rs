@@ -66,6 +66,7 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     let mut last_cms: Option<JointTarget> = None;
     let mut stiffness_matches = 0u64;
     let mut cms_targets = std::collections::HashMap::new();
+    let mut previous_origin: Option<u64> = None;
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(3) {
         std::thread::sleep(Duration::from_millis(20));
@@ -83,11 +84,15 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
             last_cms = Some(*t);
         })
         .unwrap();
+        // The bridge answers each measurement with the targets computed from the previous
+        // one (its default `targets = "previous-tick"`): command n carries the K_c of the
+        // target whose origin is command n-1's measurement.
         commands
             .receive_all(|c| {
-                if cms_targets.get(&c.header.origin_ns) == Some(&c.stiffness) {
+                if previous_origin.is_some_and(|o| cms_targets.get(&o) == Some(&c.stiffness)) {
                     stiffness_matches += 1;
                 }
+                previous_origin = Some(c.header.origin_ns);
             })
             .unwrap();
     }

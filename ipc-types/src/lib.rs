@@ -192,7 +192,9 @@ pub struct RobotState {
     pub fri_time: f64,
     /// Measured joint positions, rad.
     pub q: [f64; N_JOINTS],
-    /// Commanded joint positions as the robot reports them (cmdJntPos + FRI offset).
+    /// The last commanded joint positions: as the robot reports them (cmdJntPos + FRI
+    /// offset), or, when fri-bridge answers with the previous tick's targets, the command
+    /// it has just sent for this measurement (the solvers step from it).
     pub q_cmd: [f64; N_JOINTS],
     /// Measured joint torques, Nm.
     pub tau: [f64; N_JOINTS],
@@ -285,6 +287,10 @@ pub mod command_flags {
     pub const MISSED_CMS_CDS: u64 = 16;
     /// The robot was in monitor mode: the command mirrors it.
     pub const MIRRORED: u64 = 32;
+    /// trace/loop only: the answer used the targets computed from the previous tick's
+    /// robot/state (fri-bridge `targets = "previous-tick"`); the trace's state_published_ns
+    /// and solver stamps are that state's.
+    pub const TARGETS_OF_PREVIOUS_TICK: u64 = 64;
 }
 
 described! {

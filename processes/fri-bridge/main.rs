@@ -1,11 +1,20 @@
 //! fri-bridge: the FRI remote, the 1 kHz loop to the robot.
 //!
-//! Woken by each measurement datagram (a blocking socket), it publishes robot/state, waits
-//! for the solver targets computed from this tick within a deadline budget, checks the
-//! command (finite, joint position and velocity limits), answers the robot and publishes
-//! robot/command and trace/loop. It answers every valid measurement, whatever the other
-//! processes do: a late or absent solver is replaced by the last command (held position),
-//! and in monitor mode the answer mirrors the robot, as FRI requires.
+//! Woken by each measurement datagram (a blocking socket), it answers the robot with the
+//! command built from the solver targets, checks it (finite, joint position and velocity
+//! limits), and publishes robot/state, robot/command and trace/loop. It answers every valid
+//! measurement, whatever the other processes do: a late or absent solver is replaced by the
+//! last command (held position), and in monitor mode the answer mirrors the robot, as FRI
+//! requires.
+//!
+//! Which targets answer a measurement (`targets` in the configuration):
+//! - `previous-tick` (default): those computed from the previous measurement. The answer
+//!   goes out at once and robot/state after it, so the solvers have the whole period to
+//!   compute and none of their wake-ups is on the robot's path: the loop is as fast as the
+//!   bridge alone, at the price of a fixed one-cycle (1 ms) delay of the targets.
+//! - `this-tick`: robot/state goes out first and the bridge waits for the targets computed
+//!   from this very measurement, within `deadline_budget_us`. No extra delay, but two
+//!   process wake-ups more on the robot's path (see README, "Real time").
 
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -29,7 +38,7 @@ use teleimp_dsp::Biquad;
 use teleimp_fri::robot::required_flags;
 use teleimp_fri::{flags, Command, ControlMode, Header, Measurement, State, CMD_SIZE};
 use teleimp_robot_model::PayloadConfig;
-use teleimp_runtime::{config, shutdown, ProcessArgs, Subscriber};
+use teleimp_runtime::{config, shutdown, Polled, ProcessArgs, Subscriber};
 
 use ipc_types::limits;
 
@@ -84,11 +93,20 @@ impl Mode {
     }
 }
 
+/// Which solver targets answer a measurement (module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum Targets {
+    PreviousTick,
+    ThisTick,
+}
+
 #[derive(Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 struct Config {
     bind: SocketAddr,
-    /// How long to wait for this tick's solver targets, us.
+    targets: Targets,
+    /// `this-tick` only: how long to wait for this tick's solver targets, us.
     deadline_budget_us: u64,
     /// Commands are kept this far inside the position limits, rad.
     position_margin_rad: f64,
@@ -175,6 +193,7 @@ impl Default for Config {
     fn default() -> Self {
         Self {
             bind: "127.0.0.1:49938".parse().unwrap(),
+            targets: Targets::PreviousTick,
             deadline_budget_us: 400,
             position_margin_rad: 0.01,
             control_mode: Mode::Position,
@@ -255,7 +274,30 @@ impl Config {
 const MISSED: [u64; 2] = [cf::MISSED_MIN_EFFORT, cf::MISSED_CMS_CDS];
 
 fn fresh(target: &Option<JointTarget>, origin_ns: u64) -> bool {
-    target.is_some_and(|t| t.header.origin_ns == origin_ns)
+    origin_ns != 0 && target.is_some_and(|t| t.header.origin_ns == origin_ns)
+}
+
+/// The solver target inputs: waited on (`this-tick`) or read as the latest sample
+/// (`previous-tick`, where no solver wakes the bridge). Made once at start.
+enum TargetInputs {
+    Waited(Box<[Subscriber<JointTarget>; 2]>),
+    Polled([Polled<JointTarget>; 2]),
+}
+
+impl TargetInputs {
+    fn latest(&self, i: usize) -> Result<Option<JointTarget>, teleimp_runtime::IceoryxError> {
+        match self {
+            Self::Waited(s) => s[i].latest(),
+            Self::Polled(s) => s[i].latest(),
+        }
+    }
+
+    fn publisher_count(&self, i: usize) -> usize {
+        match self {
+            Self::Waited(s) => s[i].publisher_count(),
+            Self::Polled(s) => s[i].publisher_count(),
+        }
+    }
 }
 
 fn main() -> std::process::ExitCode {
@@ -284,10 +326,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let state_pub = ctx.publisher::<RobotState>(&ROBOT_STATE)?;
     let command_pub = ctx.publisher::<JointCommand>(&ROBOT_COMMAND)?;
     let trace_pub = ctx.publisher::<LoopTrace>(&TRACE_LOOP)?;
-    let solvers: [Subscriber<JointTarget>; 2] = [
-        ctx.subscriber(&SOLVER_MIN_EFFORT)?,
-        ctx.subscriber(&SOLVER_CMS_CDS)?,
-    ];
+    let this_tick = cfg.targets == Targets::ThisTick;
+    let solvers = if this_tick {
+        TargetInputs::Waited(Box::new([
+            ctx.subscriber(&SOLVER_MIN_EFFORT)?,
+            ctx.subscriber(&SOLVER_CMS_CDS)?,
+        ]))
+    } else {
+        TargetInputs::Polled([
+            ctx.polled(&SOLVER_MIN_EFFORT)?,
+            ctx.polled(&SOLVER_CMS_CDS)?,
+        ])
+    };
     let mut targets: [Option<JointTarget>; 2] = [None; 2];
     // Read as the latest sample each tick: only robot-sim's measurements wake the bridge.
     let ft = ctx.polled::<Wrench>(&FT)?;
@@ -299,7 +349,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         cutoff_hz: cfg.switch.cutoff_hz,
         rate_hz: 1000.0,
     });
-    let solver_fds = solvers.each_ref().map(Subscriber::raw_fd);
+    let solver_fds = match &solvers {
+        TargetInputs::Waited(s) => s.iter().map(Subscriber::raw_fd).collect(),
+        TargetInputs::Polled(_) => Vec::new(),
+    };
     // The Cartesian baseline's robot model, stiffness source and joint-velocity estimate.
     let model = teleimp_robot_model::lwr4plus_with(cfg.cartesian.payload.payload()?);
     let mut model_data = teleimp_robot_model::LwrData::default();
@@ -331,6 +384,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut last_q: Option<[f64; 7]> = None;
     let mut last_cart: Option<[f32; 12]> = None;
     let mut last_error_report = 0u64;
+    // previous-tick: the last robot/state published (its origin, when, in command mode).
+    let mut previous_state: Option<(u64, u64, bool)> = None;
 
     while !shutdown::requested() {
         let first = match teleimp_runtime::udp::recv_stamped(&socket, &mut rx, false) {
@@ -377,48 +432,57 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         };
         let (robot, recv_ns) = (got.from, got.read_ns);
 
-        // The time-critical part: state out, wait for the targets, answer. Connection
-        // maintenance, observers and the heartbeat come after the answer.
-        state_pub.publish(robot_state(&msr, recv_ns), true)?;
-        let state_published_ns = monotonic_ns();
+        // The time-critical part first: the answer (this-tick: state out and the targets
+        // waited for before it). Connection maintenance, observers and the heartbeat come
+        // after the answer.
+        let commanding = msr.state == State::Command;
+        // The state the targets must have been computed from: its origin, when it was
+        // published, and whether the solvers were asked for targets (they publish only in
+        // command mode; in monitor mode the answer mirrors anyway).
+        let (wanted, state_published_ns, asked) = if this_tick {
+            state_pub.publish(robot_state(&msr, recv_ns), true)?;
+            (recv_ns, monotonic_ns(), commanding)
+        } else {
+            previous_state.map_or((0, 0, false), |(origin, at, command)| {
+                (origin, at, command && commanding)
+            })
+        };
         let mut target_rx_ns = [0u64; 2];
 
-        // Wait for this tick's solver targets, within the budget.
-        let deadline = recv_ns + budget_ns;
-        let mut flags_out = 0;
-        // Solvers publish only in command mode; in monitor mode the answer mirrors anyway.
-        let commanding = msr.state == State::Command;
-        let running = solvers
-            .each_ref()
-            .map(|s| commanding && s.publisher_count() > 0);
+        // this-tick waits for the targets within the budget; previous-tick reads them once.
+        let deadline = if this_tick { recv_ns + budget_ns } else { 0 };
+        let mut flags_out = if this_tick {
+            0
+        } else {
+            cf::TARGETS_OF_PREVIOUS_TICK
+        };
+        let running: [bool; 2] = core::array::from_fn(|i| asked && solvers.publisher_count(i) > 0);
         loop {
-            for ((s, t), rx_ns) in solvers
-                .iter()
-                .zip(targets.iter_mut())
-                .zip(&mut target_rx_ns)
-            {
-                if let Some(new) = s.latest()? {
-                    if new.header.origin_ns == recv_ns {
+            for (i, (t, rx_ns)) in targets.iter_mut().zip(&mut target_rx_ns).enumerate() {
+                if let Some(new) = solvers.latest(i)? {
+                    if new.header.origin_ns == wanted {
                         *rx_ns = monotonic_ns();
                     }
                     *t = Some(new);
                 }
             }
-            let pending = (0..2).any(|i| running[i] && !fresh(&targets[i], recv_ns));
+            let pending = (0..2).any(|i| running[i] && !fresh(&targets[i], wanted));
             let now = monotonic_ns();
             if !pending || now >= deadline {
                 break;
             }
             teleimp_runtime::wait_any_readable(&solver_fds, Duration::from_nanos(deadline - now))?;
         }
+        let mut missed = 0;
         for i in 0..2 {
-            if running[i] && !fresh(&targets[i], recv_ns) {
-                flags_out |= MISSED[i];
+            if running[i] && !fresh(&targets[i], wanted) {
+                missed |= MISSED[i];
             }
         }
-        if flags_out != 0 {
+        if missed != 0 {
             counters[bc::DEADLINE_MISSES] += 1;
         }
+        flags_out |= missed;
         let targets_ns = monotonic_ns();
 
         // The interaction force for the soft switch (eq. 16-17), filtered every tick.
@@ -434,13 +498,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         };
         let xi = switch.update(&force.map(|v| if v.is_finite() { v } else { 0.0 }));
 
-        // The command: mirror in monitor mode; else q = (1 - xi) q_e + xi q_c from this tick's
-        // targets (one alone if only one came); else hold.
+        // The command: mirror in monitor mode; else q = (1 - xi) q_e + xi q_c from the
+        // wanted targets (one alone if only one came); else hold.
         let mirrored: [f64; 7] =
             core::array::from_fn(|i| (msr.cmd_jnt_pos[i] + msr.cmd_jnt_pos_fri_offset[i]) as f64);
         let fresh_q = |i: usize| {
             targets[i]
-                .filter(|t| t.header.origin_ns == recv_ns)
+                .filter(|_| fresh(&targets[i], wanted))
                 .map(|t| V7::from(t.q))
         };
         let (desired, mode_flags) = if msr.state != State::Command {
@@ -453,8 +517,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             };
             (q.map(Into::into).unwrap_or(last_q.unwrap_or(mirrored)), 0)
         };
-        // Joint stiffness: K_c = k_cms K_s from this tick's CMS-CDS target, else configured.
-        let stiffness: [f64; 7] = match targets[1].filter(|t| t.header.origin_ns == recv_ns) {
+        // Joint stiffness: K_c = k_cms K_s from the wanted CMS-CDS target, else configured.
+        let stiffness: [f64; 7] = match targets[1].filter(|_| fresh(&targets[1], wanted)) {
             Some(t) => core::array::from_fn(|i| {
                 let k = t.joint_stiffness[i];
                 if k.is_finite() {
@@ -551,6 +615,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         let sent_ns = monotonic_ns();
         counters[bc::FRI_STATE] = msr.state as u64;
+        if !this_tick {
+            // The solvers compute the next answer's targets from this measurement, stepping
+            // from the command just sent (the measurement still reports the one before).
+            let mut state = robot_state(&msr, recv_ns);
+            state.q_cmd = q_cmd;
+            state_pub.publish(state, true)?;
+            previous_state = Some((recv_ns, monotonic_ns(), commanding));
+        }
 
         let mut command = JointCommand {
             fri_seq: msr.header.send_seq as u64,
@@ -577,7 +649,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         command_pub.send(command)?;
         let fresh_stamp = |i: usize, f: fn(&JointTarget) -> u64| {
             targets[i]
-                .filter(|t| t.header.origin_ns == recv_ns)
+                .filter(|_| fresh(&targets[i], wanted))
                 .map_or(0, |t| f(&t))
         };
         let mut trace = LoopTrace {

@@ -696,7 +696,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             send_ns,
             ..Default::default()
         };
-        if woke_ns > due + overrun_ns {
+        let overran = woke_ns > due + overrun_ns;
+        if overran {
             trace.flags |= tf::OVERRUN;
             totals.overruns += 1;
         }
@@ -726,13 +727,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         heartbeat.maybe_send(process_state::RUNNING, c.measurements, counters)?;
 
-        due += period_ns;
-        let now = monotonic_ns();
-        if now > due + period_ns {
-            // Not scheduled for more than a cycle: resynchronise instead of sending a burst
-            // of catch-up measurements (the next one goes out at once, as an overrun).
-            due = now;
-        }
+        // A controller that never stalls keeps its period: after robot-sim's own overrun
+        // its clock re-phases, the next measurement going out a full period after the late
+        // one, instead of early (or as a burst of catch-up ones), so the remote never gets
+        // a cycle much shorter than the period. Otherwise the clock stays on its ticks.
+        due = if overran {
+            send_ns + period_ns
+        } else {
+            due + period_ns
+        };
     }
     let c = robot.session().counters();
     println!(

@@ -92,9 +92,10 @@ after = ["fri-bridge"]
 
 /// Writes the whole simulated graph (acquisition, estimator, solvers, bridge, robot) on
 /// `port` into `dir`, with the supervision keys of configs/graphs/sim.toml; `estimator`
-/// is added to the estimator's keys (args, for instance). The robot loop (bridge and
-/// robot-sim) asks for SCHED_FIFO, as on the real robot: restarts and swaps start
-/// processes, and on a shared 2-core machine that CPU load must not delay the loop.
+/// is added to the estimator's keys (args, for instance). The robot loop asks for the
+/// default graph's SCHED_FIFO priorities (robot-sim and bridge above the solvers), as on
+/// the real robot: restarts and swaps start processes, and on a shared 2-core machine that
+/// CPU load must not delay the loop. No CPU pinning: tests run several graphs at once.
 pub fn write_full_graph(dir: &Path, port: u16, estimator: &str) -> PathBuf {
     let text = format!(
         r#"
@@ -123,25 +124,27 @@ hot_swap = true
 name = "fri-bridge"
 binary = "{FRI_BRIDGE}"
 args = ["--bind", "127.0.0.1:{port}", "--control-mode", "joint-impedance"]
-priority = 60
+priority = 70
 critical = true
 stop_last = true
 
 [[process]]
 name = "min-effort-solver"
 binary = "{MIN_EFFORT}"
+priority = 60
 restart = "on-failure"
 
 [[process]]
 name = "cms-cds-solver"
 binary = "{CMS_CDS}"
+priority = 60
 restart = "on-failure"
 
 [[process]]
 name = "robot-sim"
 binary = "{ROBOT_SIM}"
 args = ["--remote", "127.0.0.1:{port}", "--netft-port", "0"]
-priority = 60
+priority = 80
 after = ["fri-bridge"]
 critical = true
 "#

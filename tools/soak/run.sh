@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Soak and stress of the 1 kHz robot loop, back to back over the same window length:
 #   1. the machine's floor: cyclictest (rt-tests), one thread at 1 kHz, at the loop's
-#      scheduling (SCHED_OTHER, or SCHED_FIFO at --priority N);
+#      scheduling (SCHED_FIFO at the graph's fri-bridge priority, or --priority N;
+#      SCHED_OTHER when the graph gives none);
 #   2. the bare loop (configs/graphs/fri_only.toml) under its own prefix;
 #   3. the default graph (configs/graphs/sim.toml, or --graph FILE) under its own prefix;
 # each graph measured with `teleimp latency --baseline --json`, then stopped. --stress runs
@@ -41,6 +42,14 @@ if [ ${#need[@]} -gt 0 ]; then
     apt-get update -qq >&2 && apt-get install -y -qq "${need[@]}" >&2
 fi
 (cd "$root" && cargo build --release --quiet --bins)
+if [ -z "$priority" ]; then
+    priority=$(python3 - "$graph" <<'EOF'
+import sys, tomllib
+g = tomllib.load(open(sys.argv[1], "rb"))
+print(next((p.get("priority", "") for p in g.get("process", []) if p.get("name") == "fri-bridge"), ""))
+EOF
+)
+fi
 teleimp="$root/target/release/teleimp"
 out="$(mktemp -d "${TMPDIR:-/tmp}/teleimp-soak.XXXXXX")"
 pids=()
@@ -130,3 +139,17 @@ print(f"{label}: drops to monitor {r['drops_to_monitor']}, late {r['late']}, mis
       f"baseline p50 {b if b is None else round(b, 1)} us{ratio}")
 EOF
 done
+# What the graph adds to the bare loop, measured back to back.
+python3 - "$out/bare.json" "$out/graph.json" <<'EOF'
+import json, sys
+try:
+    bare, graph = (json.load(open(p)) for p in sys.argv[1:3])
+except Exception:
+    sys.exit(0)
+def ratio(k):
+    return f"x{graph[k] / bare[k]:.2f}" if bare[k] else ("x1" if graph[k] == 0 else "bare 0")
+print(f"graph / bare: drops {graph['drops_to_monitor']} vs {bare['drops_to_monitor']}, "
+      f"late {graph['late']} vs {bare['late']} ({ratio('late')}), "
+      f"p50 {ratio('p50_us')}, p99.9 {ratio('p99_9_us')}, "
+      f"deadline misses {graph['deadline_misses'] / max(graph['ticks'], 1):.1e} of ticks")
+EOF

@@ -123,9 +123,48 @@ pub struct Report {
 }
 
 /// The hops of one tick, in loop order: (name, start, end); a hop counts where both
-/// stamps are set.
-fn hops(t: &LoopTrace) -> [(&'static str, u64, u64); 11] {
-    [
+/// stamps are set. Two shapes, after the bridge's `targets` setting: this-tick (state out,
+/// targets waited for, answer) and previous-tick (answer from the targets of the previous
+/// tick's state, whose solver chain then only has to fit in the period).
+fn hops(t: &LoopTrace) -> Vec<(&'static str, u64, u64)> {
+    let [woken_e, woken_c] = t.solver_woken_ns;
+    let [done_e, done_c] = t.solver_done_ns;
+    let any_woken = woken_e != 0 || woken_c != 0;
+    if t.flags & cf::TARGETS_OF_PREVIOUS_TICK != 0 {
+        let both_done = if done_e != 0 && done_c != 0 {
+            done_e.max(done_c)
+        } else {
+            0
+        };
+        return vec![
+            ("01 robot -> bridge woken", t.kernel_rx_ns, t.recv_ns),
+            ("02 bridge receive -> targets read", t.recv_ns, t.targets_ns),
+            (
+                "03 targets read -> answer ready",
+                t.targets_ns,
+                t.answer_ready_ns,
+            ),
+            ("04 answer ready -> sent", t.answer_ready_ns, t.sent_ns),
+            (
+                "05 previous state published -> min-effort woken",
+                t.state_published_ns,
+                woken_e,
+            ),
+            ("06 min-effort woken -> computed", woken_e, done_e),
+            (
+                "07 previous state published -> cms-cds woken",
+                t.state_published_ns,
+                woken_c,
+            ),
+            ("08 cms-cds woken -> computed", woken_c, done_c),
+            (
+                "09 previous state published -> both computed",
+                t.state_published_ns,
+                both_done,
+            ),
+        ];
+    }
+    vec![
         ("01 robot -> bridge woken", t.kernel_rx_ns, t.recv_ns),
         (
             "02 bridge receive -> state published",
@@ -135,41 +174,29 @@ fn hops(t: &LoopTrace) -> [(&'static str, u64, u64); 11] {
         (
             "03 state published -> min-effort woken",
             t.state_published_ns,
-            t.solver_woken_ns[0],
+            woken_e,
         ),
-        (
-            "04 min-effort woken -> computed",
-            t.solver_woken_ns[0],
-            t.solver_done_ns[0],
-        ),
+        ("04 min-effort woken -> computed", woken_e, done_e),
         (
             "05 min-effort computed -> read by bridge",
-            t.solver_done_ns[0],
+            done_e,
             t.target_rx_ns[0],
         ),
         (
             "06 state published -> cms-cds woken",
             t.state_published_ns,
-            t.solver_woken_ns[1],
+            woken_c,
         ),
-        (
-            "07 cms-cds woken -> computed",
-            t.solver_woken_ns[1],
-            t.solver_done_ns[1],
-        ),
+        ("07 cms-cds woken -> computed", woken_c, done_c),
         (
             "08 cms-cds computed -> read by bridge",
-            t.solver_done_ns[1],
+            done_c,
             t.target_rx_ns[1],
         ),
         (
             "09 state published -> targets in",
             t.state_published_ns,
-            if t.solver_woken_ns.iter().any(|&w| w != 0) {
-                t.targets_ns
-            } else {
-                0
-            },
+            if any_woken { t.targets_ns } else { 0 },
         ),
         (
             "10 targets in -> answer ready",
@@ -264,18 +291,24 @@ pub fn summarize(w: &Window, baseline: Option<Stats>) -> Report {
             ),
             ..Default::default()
         };
-        // Totals per robot-sim run: a restart (cycles falling) starts a new baseline.
-        let mut prev = base;
+        // Totals per robot-sim run, last minus first: a restart (cycles falling) starts a
+        // new run from zero. Differences of the ends, not sums of steps: `missing` falls by
+        // one when a late answer turns up for a cycle already counted as missing.
+        let mut add = |from: &RobotTrace, to: &RobotTrace| {
+            v.late += delta(from.late, to.late);
+            v.missing += delta(from.missing, to.missing);
+            v.overruns += delta(from.overruns, to.overruns);
+            v.quality_changes += delta(from.quality_changes, to.quality_changes);
+        };
+        let (mut run_base, mut prev) = (base, base);
         for t in &w.robot {
             if t.cycles < prev.cycles {
-                prev = RobotTrace::default();
+                add(&run_base, &prev);
+                run_base = RobotTrace::default();
             }
-            v.late += delta(prev.late, t.late);
-            v.missing += delta(prev.missing, t.missing);
-            v.overruns += delta(prev.overruns, t.overruns);
-            v.quality_changes += delta(prev.quality_changes, t.quality_changes);
             prev = *t;
         }
+        add(&run_base, &prev);
         for t in &w.robot {
             if t.flags & tf::DROPPED_TO_MONITOR != 0 {
                 v.drops_to_monitor += 1;
@@ -734,6 +767,25 @@ mod tests {
     }
 
     #[test]
+    fn a_late_answer_for_a_missing_cycle_is_not_counted_twice() {
+        // Cycle 101 goes unanswered (missing 6), its answer turns up late during cycle 102
+        // (late 11, missing back to 5), then cycle 103 is missed for good (missing 6).
+        let w = Window {
+            start_ns: 1_000_000_000,
+            loops: vec![LoopTrace::default(); 3],
+            robot_before: Some(robot(100, 10, 5, tf::ANSWERED)),
+            robot: vec![
+                robot(101, 10, 6, tf::MISSED),
+                robot(102, 11, 5, tf::ANSWERED),
+                robot(103, 11, 6, tf::MISSED),
+            ],
+            ..Default::default()
+        };
+        let r = summarize(&w, None);
+        assert_eq!((r.late, r.missing), (1, 1));
+    }
+
+    #[test]
     fn hops_and_misses_come_from_the_stamps() {
         let t = LoopTrace {
             kernel_rx_ns: 100,
@@ -763,5 +815,44 @@ mod tests {
         assert_eq!(r.ratio_p50, Some(0.09 / 45.0));
         // No trace/robot and no heartbeat: nothing is invented.
         assert_eq!((r.late, r.missing, r.robot), (0, 0, None));
+    }
+
+    #[test]
+    fn previous_tick_hops_follow_the_previous_state() {
+        // The answer at 1_000_100..1_000_130 used targets computed from the state published
+        // at 2_000 (previous tick): woken 2_020 / 2_030, done 2_050 / 2_090.
+        let t = LoopTrace {
+            kernel_rx_ns: 1_000_090,
+            recv_ns: 1_000_100,
+            targets_ns: 1_000_110,
+            answer_ready_ns: 1_000_120,
+            sent_ns: 1_000_130,
+            latency_ns: 30,
+            state_published_ns: 2_000,
+            solver_woken_ns: [2_020, 2_030],
+            solver_done_ns: [2_050, 2_090],
+            flags: cf::TARGETS_OF_PREVIOUS_TICK,
+            ..Default::default()
+        };
+        let w = Window {
+            loops: vec![t],
+            ..Default::default()
+        };
+        let r = summarize(&w, None);
+        let hop = |k: &str| {
+            r.hops
+                .iter()
+                .find(|(n, _)| n.contains(k))
+                .map(|h| h.1.p50_us)
+        };
+        assert_eq!(
+            hop("previous state published -> both computed"),
+            Some(0.090)
+        );
+        assert_eq!(hop("cms-cds woken -> computed"), Some(0.060));
+        assert_eq!(hop("bridge receive -> targets read"), Some(0.010));
+        assert_eq!(hop("read by bridge"), None);
+        assert_eq!(r.deadline_misses, 0);
+        assert_eq!(r.p50_us, 0.030);
     }
 }
