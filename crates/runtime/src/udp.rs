@@ -147,6 +147,13 @@ mod tests {
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
         enable_rx_timestamps(&rx).unwrap();
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // The kernel switches receive timestamping on for the system asynchronously (a
+        // deferred static key) when the first socket asks: until then a datagram is
+        // stamped when it is read. One datagram through first, so the measured one is not.
+        tx.send_to(b"warm", rx.local_addr().unwrap()).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let mut warm = [0u8; 16];
+        recv_stamped(&rx, &mut warm, true).unwrap();
         let before = monotonic_ns();
         tx.send_to(b"hello", rx.local_addr().unwrap()).unwrap();
         let sent = monotonic_ns();
