@@ -39,25 +39,26 @@ fn count(r: &serde_json::Value, key: &str) -> u64 {
         .unwrap_or_else(|| panic!("no count {key} in {r}"))
 }
 
-/// Stops `pid` for `stop` and lets it go on; returns when it was stopped, from `t0`.
-fn stall(pid: u64, stop: Duration, t0: Instant) -> f64 {
-    let at = t0.elapsed().as_secs_f64();
+/// Runs `teleimp latency --json` for 3 s over the graph and, 1.2 s into it, stops
+/// `process` with SIGSTOP for 30 ms. Returns when it was stopped (s from just before the
+/// window started) and the report.
+fn latency_around_a_stall(g: &mut SimGraph, process: &str) -> (f64, serde_json::Value) {
+    let pid = g.obs().fresh(process).pid;
+    let t0 = Instant::now();
+    let child = latency_json(&g.prefix, 3.0);
+    std::thread::sleep(Duration::from_millis(1200));
+    let stopped_at = t0.elapsed().as_secs_f64();
     signal(pid, libc::SIGSTOP);
-    std::thread::sleep(stop);
+    std::thread::sleep(Duration::from_millis(30));
     signal(pid, libc::SIGCONT);
-    at
+    (stopped_at, report(child))
 }
 
 #[test]
 fn a_stalled_bridge_is_a_drop_to_monitor_mode_at_its_time_in_latency_and_status() {
     let (mut g, _) = SimGraph::start("lat-bridge");
     let prefix = g.prefix.clone();
-    let bridge = g.obs().fresh("fri-bridge");
-    let t0 = Instant::now();
-    let child = latency_json(&prefix, 3.0);
-    std::thread::sleep(Duration::from_millis(1200));
-    let stopped_at = stall(bridge.pid, Duration::from_millis(30), t0);
-    let r = report(child);
+    let (stopped_at, r) = latency_around_a_stall(&mut g, "fri-bridge");
     println!(
         "bridge stopped 30 ms at +{stopped_at:.3} s: latency says drops {}, late {}, missing {}, overruns {}, drop times {}; p50 {} us, p99.9 {} us",
         r["drops_to_monitor"], r["late"], r["missing"], r["overruns"],
@@ -118,13 +119,7 @@ fn a_stalled_bridge_is_a_drop_to_monitor_mode_at_its_time_in_latency_and_status(
 #[test]
 fn a_stalled_robot_sim_is_its_own_overrun_not_the_remotes_late_answer() {
     let (mut g, _) = SimGraph::start("lat-robot");
-    let prefix = g.prefix.clone();
-    let sim = g.obs().fresh("robot-sim");
-    let t0 = Instant::now();
-    let child = latency_json(&prefix, 3.0);
-    std::thread::sleep(Duration::from_millis(1200));
-    stall(sim.pid, Duration::from_millis(30), t0);
-    let r = report(child);
+    let (_, r) = latency_around_a_stall(&mut g, "robot-sim");
     println!(
         "robot-sim stopped 30 ms: overruns {}, late {}, missing {}, drops {}",
         r["overruns"], r["late"], r["missing"], r["drops_to_monitor"]

@@ -273,8 +273,9 @@ impl Config {
 /// Flags of a solver that missed this tick, in the order of the solver subscribers.
 const MISSED: [u64; 2] = [cf::MISSED_MIN_EFFORT, cf::MISSED_CMS_CDS];
 
-fn fresh(target: &Option<JointTarget>, origin_ns: u64) -> bool {
-    origin_ns != 0 && target.is_some_and(|t| t.header.origin_ns == origin_ns)
+/// Whether `target` was computed from the robot/state of origin `origin_ns` (0: none yet).
+fn computed_from(target: &JointTarget, origin_ns: u64) -> bool {
+    origin_ns != 0 && target.header.origin_ns == origin_ns
 }
 
 /// The solver target inputs: waited on (`this-tick`) or read as the latest sample
@@ -421,11 +422,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     }
                 }
             }
-            next = match teleimp_runtime::udp::recv_stamped(&socket, &mut rx, true) {
-                Ok(r) => Some(r),
-                Err(e) if teleimp_runtime::is_transient(&e) => None,
-                Err(e) => return Err(format!("receiving on {}: {e}", cfg.bind).into()),
-            };
+            next = teleimp_runtime::udp::next_pending(&socket, &mut rx)
+                .map_err(|e| format!("receiving on {}: {e}", cfg.bind))?;
         }
         let Some((msr, got)) = newest else {
             continue;
@@ -460,22 +458,26 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         loop {
             for (i, (t, rx_ns)) in targets.iter_mut().zip(&mut target_rx_ns).enumerate() {
                 if let Some(new) = solvers.latest(i)? {
-                    if new.header.origin_ns == wanted {
+                    if computed_from(&new, wanted) {
                         *rx_ns = monotonic_ns();
                     }
                     *t = Some(new);
                 }
             }
-            let pending = (0..2).any(|i| running[i] && !fresh(&targets[i], wanted));
+            let pending = (0..2)
+                .any(|i| running[i] && !targets[i].is_some_and(|t| computed_from(&t, wanted)));
             let now = monotonic_ns();
             if !pending || now >= deadline {
                 break;
             }
             teleimp_runtime::wait_any_readable(&solver_fds, Duration::from_nanos(deadline - now))?;
         }
+        // The targets this answer uses: those computed from the wanted state.
+        let used: [Option<JointTarget>; 2] =
+            core::array::from_fn(|i| targets[i].filter(|t| computed_from(t, wanted)));
         let mut missed = 0;
         for i in 0..2 {
-            if running[i] && !fresh(&targets[i], wanted) {
+            if running[i] && used[i].is_none() {
                 missed |= MISSED[i];
             }
         }
@@ -502,11 +504,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         // wanted targets (one alone if only one came); else hold.
         let mirrored: [f64; 7] =
             core::array::from_fn(|i| (msr.cmd_jnt_pos[i] + msr.cmd_jnt_pos_fri_offset[i]) as f64);
-        let fresh_q = |i: usize| {
-            targets[i]
-                .filter(|_| fresh(&targets[i], wanted))
-                .map(|t| V7::from(t.q))
-        };
+        let fresh_q = |i: usize| used[i].map(|t| V7::from(t.q));
         let (desired, mode_flags) = if msr.state != State::Command {
             (mirrored, cf::MIRRORED)
         } else {
@@ -518,7 +516,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             (q.map(Into::into).unwrap_or(last_q.unwrap_or(mirrored)), 0)
         };
         // Joint stiffness: K_c = k_cms K_s from the wanted CMS-CDS target, else configured.
-        let stiffness: [f64; 7] = match targets[1].filter(|_| fresh(&targets[1], wanted)) {
+        let stiffness: [f64; 7] = match used[1] {
             Some(t) => core::array::from_fn(|i| {
                 let k = t.joint_stiffness[i];
                 if k.is_finite() {
@@ -647,11 +645,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         command.header.stamp_ns = sent_ns;
         command.header.origin_ns = recv_ns;
         command_pub.send(command)?;
-        let fresh_stamp = |i: usize, f: fn(&JointTarget) -> u64| {
-            targets[i]
-                .filter(|_| fresh(&targets[i], wanted))
-                .map_or(0, |t| f(&t))
-        };
+        let fresh_stamp = |i: usize, f: fn(&JointTarget) -> u64| used[i].map_or(0, |t| f(&t));
         let mut trace = LoopTrace {
             fri_seq: msr.header.send_seq as u64,
             recv_ns,

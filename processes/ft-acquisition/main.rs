@@ -288,16 +288,10 @@ impl Netft {
     /// Takes every datagram waiting on the socket.
     fn drain(&mut self) -> std::io::Result<()> {
         let mut rx = [0u8; 2048];
-        loop {
-            let (n, from, now) =
-                match teleimp_runtime::udp::recv_stamped(&self.socket, &mut rx, true) {
-                    // The record's arrival in the kernel: it waited in the socket until the
-                    // sample was due.
-                    Ok(r) => (r.len, r.from, r.kernel_ns),
-                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(()),
-                    Err(e) if teleimp_runtime::is_transient(&e) => continue,
-                    Err(e) => return Err(e),
-                };
+        while let Some(r) = teleimp_runtime::udp::next_pending(&self.socket, &mut rx)? {
+            // The record's arrival in the kernel: it waited in the socket until the sample
+            // was due.
+            let (n, from, now) = (r.len, r.from, r.kernel_ns);
             match self.client.accept(&from, &rx[..n]) {
                 Ok(r) => {
                     self.mean.add(&r.ft);
@@ -337,6 +331,7 @@ impl Netft {
                 }
             }
         }
+        Ok(())
     }
 }
 

@@ -478,6 +478,15 @@ fn main() -> std::process::ExitCode {
     teleimp_runtime::run_main("robot-sim", run)
 }
 
+/// robot-sim's own totals since start; the FRI session counts answers, late and missing.
+#[derive(Debug, Default)]
+struct Totals {
+    overruns: u64,
+    drops_to_monitor: u64,
+    quality_changes: u64,
+    sim_faults: u64,
+}
+
 /// Closes the open cycle (a miss if it went unanswered), steps the robot, and completes
 /// the cycle's trace with what happened and the totals.
 fn close_cycle(
@@ -485,8 +494,7 @@ fn close_cycle(
     robot: &mut Kuka<PegInHole>,
     trace: &mut RobotTrace,
     before: (State, Quality),
-    totals: &mut RobotTrace,
-    sim_faults: &mut u64,
+    totals: &mut Totals,
 ) {
     let (transition, fault) = robot.end_cycle();
     let session = robot.session();
@@ -516,7 +524,7 @@ fn close_cycle(
         totals.quality_changes += 1;
     }
     if fault {
-        *sim_faults += 1;
+        totals.sim_faults += 1;
         eprintln!("{name}: the simulation became non-finite: state reset, robot stopped");
     }
     trace.flags |= if trace.answer_ns != 0 {
@@ -524,31 +532,16 @@ fn close_cycle(
     } else {
         tf::MISSED
     };
-    totals.cycles = c.measurements;
-    totals.late = c.late;
-    totals.missing = c.missing();
     trace.header.stamp_ns = trace.send_ns;
     trace.header.origin_ns = trace.send_ns;
     trace.fri_state = session.state() as u64;
     trace.fri_quality = session.quality() as u64;
-    trace.late = totals.late;
-    trace.missing = totals.missing;
+    trace.cycles = c.measurements;
+    trace.late = c.late;
+    trace.missing = c.missing();
     trace.overruns = totals.overruns;
     trace.drops_to_monitor = totals.drops_to_monitor;
     trace.quality_changes = totals.quality_changes;
-    trace.cycles = totals.cycles;
-}
-
-/// The next pending datagram, without waiting; None when the socket is drained.
-fn receive(
-    socket: &UdpSocket,
-    rx: &mut [u8],
-) -> std::io::Result<Option<teleimp_runtime::udp::Received>> {
-    match teleimp_runtime::udp::recv_stamped(socket, rx, true) {
-        Ok(r) => Ok(Some(r)),
-        Err(e) if teleimp_runtime::is_transient(&e) => Ok(None),
-        Err(e) => Err(e),
-    }
 }
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
@@ -624,8 +617,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     // host stalled): the remote is still judged from the moment it was actually sent.
     let overrun_ns = period_ns / 4;
     let mut due = started + period_ns;
-    let mut totals = RobotTrace::default();
-    let mut sim_faults = 0u64;
+    let mut totals = Totals::default();
     let on_datagram = |robot: &mut Kuka<PegInHole>, bytes: &[u8], in_window: bool| match robot
         .on_datagram_at(bytes, in_window)
     {
@@ -652,7 +644,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             // The answer window: one period from the moment the measurement went out.
             let window_end = trace.send_ns + period_ns;
             loop {
-                while let Some(r) = receive(&socket, &mut rx)? {
+                while let Some(r) = teleimp_runtime::udp::next_pending(&socket, &mut rx)? {
                     let was_answered = robot.session().answered();
                     on_datagram(&mut robot, &rx[..r.len], r.kernel_ns <= window_end);
                     if !was_answered && robot.session().answered() {
@@ -669,14 +661,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     Duration::from_nanos(window_end - now),
                 )?;
             }
-            close_cycle(
-                &name,
-                &mut robot,
-                &mut trace,
-                before,
-                &mut totals,
-                &mut sim_faults,
-            );
+            close_cycle(&name, &mut robot, &mut trace, before, &mut totals);
             if let Some(ft) = netft.as_mut() {
                 ft.cycle(&name, &robot.sim);
             }
@@ -717,7 +702,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         counters[rc::LIMIT_STOPS] = c.limit_stops;
         counters[rc::CONTROL_MODE] = session.control_mode() as u64;
         counters[rc::MODE_REFUSALS] = session.mode_refusals();
-        counters[rc::SIM_FAULTS] = sim_faults;
+        counters[rc::SIM_FAULTS] = totals.sim_faults;
         counters[rc::OVERRUNS] = totals.overruns;
         counters[rc::DROPS_TO_MONITOR] = totals.drops_to_monitor;
         if let Some(ft) = &netft {

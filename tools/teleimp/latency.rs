@@ -1,8 +1,10 @@
 //! `teleimp latency`: what the robot loop does to the robot, over one window.
 //!
 //! - The loop's hops from the stamps carried in trace/loop (and the solvers' targets):
-//!   robot -> bridge woken -> state published -> each solver woken -> computed -> read by
-//!   the bridge -> answer ready -> sent.
+//!   robot -> bridge woken -> targets read -> answer ready -> sent, and the solver chain of
+//!   those targets (previous state published -> each solver woken -> computed); or, with
+//!   the bridge's `targets = "this-tick"`, robot -> bridge woken -> state published -> each
+//!   solver woken -> computed -> read by the bridge -> answer ready -> sent.
 //! - robot-sim's own view from trace/robot: the answer round trip by kernel stamps, late and
 //!   missing answers, its own overruns, quality changes and drops to monitor mode with their
 //!   times.
@@ -486,7 +488,7 @@ fn print_report(r: &Report) {
         row(&format!("{name} compute (JointTarget.compute_ns)"), s);
     }
     println!(
-        "deadline misses (a solver later than the budget): {} of {} ticks; stale measurements skipped: {}; trace samples lost: {}",
+        "deadline misses (a solver's target not in time for the answer): {} of {} ticks; stale measurements skipped: {}; trace samples lost: {}",
         r.deadline_misses, r.ticks, r.stale_skipped, r.trace_samples_lost
     );
     match &r.robot {

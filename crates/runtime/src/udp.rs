@@ -112,6 +112,20 @@ pub fn recv_stamped(
     })
 }
 
+/// The next datagram already waiting on `socket`, without waiting: None once it is drained.
+/// A transient error that is not "nothing waiting" (EINTR, or a pending ICMP refusal of an
+/// earlier send) is passed over and the socket read again.
+pub fn next_pending(socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<Option<Received>> {
+    loop {
+        match recv_stamped(socket, buf, true) {
+            Ok(r) => return Ok(Some(r)),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(None),
+            Err(e) if crate::is_transient(&e) => continue,
+            Err(e) => return Err(e),
+        }
+    }
+}
+
 fn sockaddr(addr: &libc::sockaddr_storage) -> Option<SocketAddr> {
     match addr.ss_family as libc::c_int {
         libc::AF_INET => {
