@@ -92,10 +92,12 @@ after = ["fri-bridge"]
 
 /// Writes the whole simulated graph (acquisition, estimator, solvers, bridge, robot) on
 /// `port` into `dir`, with the supervision keys of configs/graphs/sim.toml; `estimator`
-/// is added to the estimator's keys (args, for instance). The robot loop asks for the
-/// default graph's SCHED_FIFO priorities (robot-sim and bridge above the solvers), as on
-/// the real robot: restarts and swaps start processes, and on a shared 2-core machine that
-/// CPU load must not delay the loop. No CPU pinning: tests run several graphs at once.
+/// is added to the estimator's keys (args, for instance). The robot loop has the default
+/// graph's scheduling (robot-sim and bridge at SCHED_FIFO above the solvers, the two on
+/// CPU 1), as on the real robot: restarts and swaps start processes, and on a shared 2-core
+/// machine that CPU load must not delay the loop; on one CPU, a stall of the VM's vCPU
+/// stops robot-sim with the bridge and counts as robot-sim's overrun, as the default
+/// graph's does.
 pub fn write_full_graph(dir: &Path, port: u16, estimator: &str) -> PathBuf {
     let text = format!(
         r#"
@@ -125,6 +127,7 @@ name = "fri-bridge"
 binary = "{FRI_BRIDGE}"
 args = ["--bind", "127.0.0.1:{port}", "--control-mode", "joint-impedance"]
 priority = 70
+cpus = [1]
 critical = true
 stop_last = true
 
@@ -145,6 +148,7 @@ name = "robot-sim"
 binary = "{ROBOT_SIM}"
 args = ["--remote", "127.0.0.1:{port}", "--netft-port", "0"]
 priority = 80
+cpus = [1]
 after = ["fri-bridge"]
 critical = true
 "#
