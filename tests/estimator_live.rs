@@ -28,7 +28,7 @@ fn the_estimator_runs_at_1_khz_on_every_emg_sample() {
     let mut sup = Supervisor::start(&graph, &prefix);
     let mut obs = Observer::new(&prefix);
     obs.wait_for("stiffness-estimator", Duration::from_secs(10), |h| {
-        h.counters[1] > 100
+        h.counters_as::<ipc_types::EstimatorCounters>().estimates > 100
     });
     let ctx = Context::without_signal_handler(&format!("test-est-{}", std::process::id()), &prefix)
         .unwrap();
@@ -56,7 +56,9 @@ fn the_estimator_runs_at_1_khz_on_every_emg_sample() {
     let a = obs.fresh("emg-acquisition");
     println!(
         "2 s: {n_emg} EMG samples, {n_est} estimates ({matched} with a known EMG origin), estimator rate {:.0} Hz, gaps {}, acquisition late {}",
-        h.rate_hz, h.counters[2], a.counters[1]
+        h.rate_hz,
+        h.counters_as::<ipc_types::EstimatorCounters>().gaps,
+        a.counters_as::<ipc_types::AcquisitionCounters>().late
     );
     assert!(n_emg >= 3800, "{n_emg}");
     assert!(
@@ -65,7 +67,11 @@ fn the_estimator_runs_at_1_khz_on_every_emg_sample() {
     );
     assert!(matched as f64 >= 0.99 * n_est as f64);
     assert_eq!(spd, n_est, "an estimate was not SPD or not from instance 7");
-    assert_eq!(h.counters[2], 0, "the estimator skipped EMG samples");
+    assert_eq!(
+        h.counters_as::<ipc_types::EstimatorCounters>().gaps,
+        0,
+        "the estimator skipped EMG samples"
+    );
     drop((emg, est, ctx, obs));
     assert!(teleimp(&prefix, &["down"]).status.success());
     assert!(sup

@@ -7,7 +7,7 @@ use std::net::UdpSocket;
 use std::time::Duration;
 
 use common::*;
-use ipc_types::{fri_bridge_counters as bc, fri_state, robot_sim_counters as rc};
+use ipc_types::fri_state;
 use teleimp_fri::{Command, Measurement, CMD_SIZE, MSR_SIZE};
 
 /// A small deterministic generator (xorshift), so a failure can be replayed.
@@ -82,7 +82,12 @@ fn garbage_on_the_fri_port_is_counted_and_ignored() {
     let bridge1 = obs.fresh("fri-bridge");
     let sim1 = obs.fresh("robot-sim");
 
-    let ignored = bridge1.counters[bc::BAD_DATAGRAMS] - bridge0.counters[bc::BAD_DATAGRAMS];
+    let ignored = bridge1
+        .counters_as::<ipc_types::FriBridgeCounters>()
+        .bad_datagrams
+        - bridge0
+            .counters_as::<ipc_types::FriBridgeCounters>()
+            .bad_datagrams;
     assert_eq!(
         ignored,
         datagrams.len() as u64,
@@ -91,7 +96,8 @@ fn garbage_on_the_fri_port_is_counted_and_ignored() {
     );
     assert_eq!(bridge1.pid, bridge0.pid, "the bridge restarted");
     let ms = (sim1.header.stamp_ns - sim0.header.stamp_ns) as f64 * 1e-6;
-    let answered = sim1.counters[rc::ANSWERS_OK] - sim0.counters[rc::ANSWERS_OK];
+    let answered = sim1.counters_as::<ipc_types::RobotSimCounters>().answers_ok
+        - sim0.counters_as::<ipc_types::RobotSimCounters>().answers_ok;
     println!(
         "{} bad datagrams ignored; robot-sim: {answered} answers in time over {ms:.0} ms",
         ignored
@@ -100,8 +106,15 @@ fn garbage_on_the_fri_port_is_counted_and_ignored() {
         answered as f64 >= 0.9 * ms,
         "the loop stalled: {answered} answers over {ms:.0} ms"
     );
-    assert_eq!(sim1.counters[rc::FRI_STATE], fri_state::COMMAND);
-    assert_eq!(sim1.counters[rc::BAD_ANSWERS], 0);
+    assert_eq!(
+        sim1.counters_as::<ipc_types::RobotSimCounters>().fri_state,
+        fri_state::COMMAND
+    );
+    assert_eq!(
+        sim1.counters_as::<ipc_types::RobotSimCounters>()
+            .bad_answers,
+        0
+    );
 
     g.down();
 }

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use ipc_types::services::ROBOT_STATE;
-use ipc_types::{fri_state, robot_sim_counters as rc, RobotState};
+use ipc_types::{fri_state, RobotState};
 use teleimp_fri::robot::required_flags;
 use teleimp_fri::{Command, ControlMode, Header, Measurement, State, CMD_SIZE};
 use teleimp_runtime::Context;
@@ -18,8 +18,8 @@ fn runs_in(mode_arg: &str, mode: ControlMode) {
     let (mut g, _) = SimGraph::start_with(mode_arg, &["--control-mode", mode_arg]);
     let obs = g.obs();
     let first = obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
-        h.counters[rc::CONTROL_MODE] == mode as u64
-            && h.counters[rc::FRI_STATE] == fri_state::COMMAND
+        h.counters_as::<ipc_types::RobotSimCounters>().control_mode == mode as u64
+            && h.counters_as::<ipc_types::RobotSimCounters>().fri_state == fri_state::COMMAND
     });
     // Hold for a second in that mode: the loop goes on, nothing stops the robot.
     let ctx =
@@ -42,7 +42,10 @@ fn runs_in(mode_arg: &str, mode: ControlMode) {
     }
     let obs = g.obs();
     let last = obs.fresh("robot-sim");
-    let answered = last.counters[rc::ANSWERS_OK] - first.counters[rc::ANSWERS_OK];
+    let answered = last.counters_as::<ipc_types::RobotSimCounters>().answers_ok
+        - first
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .answers_ok;
     let drift = q_first
         .zip(q_last)
         .map(|(a, b)| {
@@ -53,10 +56,24 @@ fn runs_in(mode_arg: &str, mode: ControlMode) {
         })
         .expect("robot/state samples in command mode");
     println!("{mode:?}: {answered} answers in time, {n} states seen, joint drift {drift:.2e} rad");
-    assert_eq!(last.counters[rc::FRI_STATE], fri_state::COMMAND);
-    assert_eq!(last.counters[rc::CONTROL_MODE], mode as u64);
-    assert_eq!(last.counters[rc::LIMIT_STOPS], 0);
-    assert_eq!(last.counters[rc::SIM_FAULTS], 0);
+    assert_eq!(
+        last.counters_as::<ipc_types::RobotSimCounters>().fri_state,
+        fri_state::COMMAND
+    );
+    assert_eq!(
+        last.counters_as::<ipc_types::RobotSimCounters>()
+            .control_mode,
+        mode as u64
+    );
+    assert_eq!(
+        last.counters_as::<ipc_types::RobotSimCounters>()
+            .limit_stops,
+        0
+    );
+    assert_eq!(
+        last.counters_as::<ipc_types::RobotSimCounters>().sim_faults,
+        0
+    );
     assert!(answered >= 900, "{answered}");
     assert!(n >= 900);
     assert!(drift < 1e-3, "the robot did not hold: {drift}");
@@ -153,12 +170,18 @@ fn a_mode_change_in_command_mode_is_refused() {
         if let Some(h) = obs
             .latest
             .get("robot-sim")
-            .filter(|h| h.counters[rc::MODE_REFUSALS] >= 190)
+            .filter(|h| h.counters_as::<ipc_types::RobotSimCounters>().mode_refusals >= 190)
         {
             break *h;
         }
         assert!(t0.elapsed() < Duration::from_secs(30));
     };
-    assert_eq!(h.counters[rc::CONTROL_MODE], ControlMode::JntImp as u64);
-    assert_eq!(h.counters[rc::FRI_STATE], fri_state::COMMAND);
+    assert_eq!(
+        h.counters_as::<ipc_types::RobotSimCounters>().control_mode,
+        ControlMode::JntImp as u64
+    );
+    assert_eq!(
+        h.counters_as::<ipc_types::RobotSimCounters>().fri_state,
+        fri_state::COMMAND
+    );
 }

@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::*;
-use ipc_types::{fri_state, robot_sim_counters as rc};
+use ipc_types::fri_state;
 
 #[test]
 fn killed_bridge_drops_robot_to_monitor_and_a_new_bridge_recovers_it() {
@@ -19,13 +19,17 @@ fn killed_bridge_drops_robot_to_monitor_and_a_new_bridge_recovers_it() {
     assert_eq!(unsafe { libc::kill(bridge.pid as i32, libc::SIGKILL) }, 0);
 
     let dropped = obs.wait_for("robot-sim", Duration::from_secs(5), |h| {
-        h.counters[rc::FRI_STATE] == fri_state::MONITOR
-            && h.counters[rc::MISSING] > before.counters[rc::MISSING]
+        h.counters_as::<ipc_types::RobotSimCounters>().fri_state == fri_state::MONITOR
+            && h.counters_as::<ipc_types::RobotSimCounters>().missing
+                > before.counters_as::<ipc_types::RobotSimCounters>().missing
     });
     println!(
         "robot-sim after the kill: monitor mode, quality {}, {} missing answers",
-        dropped.counters[rc::FRI_QUALITY],
-        dropped.counters[rc::MISSING] - before.counters[rc::MISSING]
+        dropped
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .fri_quality,
+        dropped.counters_as::<ipc_types::RobotSimCounters>().missing
+            - before.counters_as::<ipc_types::RobotSimCounters>().missing
     );
     g.sup
         .wait_for_line("fri-bridge (pid", Duration::from_secs(5));
@@ -41,12 +45,22 @@ fn killed_bridge_drops_robot_to_monitor_and_a_new_bridge_recovers_it() {
     };
     let obs = g.obs();
     let back = obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
-        h.counters[rc::FRI_STATE] == fri_state::COMMAND
+        h.counters_as::<ipc_types::RobotSimCounters>().fri_state == fri_state::COMMAND
             && h.header.stamp_ns > dropped.header.stamp_ns
     });
     let settled = obs.fresh("robot-sim");
-    assert_eq!(settled.counters[rc::FRI_STATE], fri_state::COMMAND);
-    assert!(settled.counters[rc::ANSWERS_OK] > back.counters[rc::ANSWERS_OK]);
+    assert_eq!(
+        settled
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .fri_state,
+        fri_state::COMMAND
+    );
+    assert!(
+        settled
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .answers_ok
+            > back.counters_as::<ipc_types::RobotSimCounters>().answers_ok
+    );
 
     assert!(restarted
         .stop(Duration::from_secs(10))

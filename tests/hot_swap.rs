@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use common::*;
 use ipc_types::services::STIFFNESS;
-use ipc_types::{robot_sim_counters as rc, StiffnessEstimate};
+use ipc_types::StiffnessEstimate;
 use teleimp_runtime::Context;
 
 #[derive(Debug, Clone, Copy)]
@@ -88,7 +88,7 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
     let first = g
         .obs()
         .wait_for("stiffness-estimator", Duration::from_secs(10), |h| {
-            h.counters[ipc_types::estimator_counters::ESTIMATES] > 200
+            h.counters_as::<ipc_types::EstimatorCounters>().estimates > 200
         });
     assert_eq!(first.instance, 1);
     let stop = Arc::new(AtomicBool::new(false));
@@ -259,10 +259,24 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
          {normal_gap_max:.3} ms)"
     );
 
-    let late = robot_after.counters[rc::LATE] - robot_before.counters[rc::LATE];
-    let missing = robot_after.counters[rc::MISSING] - robot_before.counters[rc::MISSING];
-    let drops =
-        robot_after.counters[rc::DROPS_TO_MONITOR] - robot_before.counters[rc::DROPS_TO_MONITOR];
+    let late = robot_after
+        .counters_as::<ipc_types::RobotSimCounters>()
+        .late
+        - robot_before
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .late;
+    let missing = robot_after
+        .counters_as::<ipc_types::RobotSimCounters>()
+        .missing
+        - robot_before
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .missing;
+    let drops = robot_after
+        .counters_as::<ipc_types::RobotSimCounters>()
+        .drops_to_monitor
+        - robot_before
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .drops_to_monitor;
     println!(
         "robot-sim over the 20 swaps ({:.2} s): {late} late, {missing} missing answers, {drops} drops to monitor mode",
         (robot_after.header.stamp_ns - robot_before.header.stamp_ns) as f64 * 1e-9
@@ -270,7 +284,9 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
     // What the operator feels: the robot stays in command mode through every swap.
     assert_eq!(drops, 0, "the robot left command mode during the swaps");
     assert_eq!(
-        robot_after.counters[rc::FRI_STATE],
+        robot_after
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .fri_state,
         ipc_types::fri_state::COMMAND
     );
 

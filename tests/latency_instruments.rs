@@ -9,7 +9,6 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
-use ipc_types::robot_sim_counters as rc;
 
 /// `teleimp latency --json` over `seconds`, started now.
 fn latency_json(prefix: &str, seconds: f64) -> Child {
@@ -107,7 +106,14 @@ fn a_stalled_bridge_is_a_drop_to_monitor_mode_at_its_time_in_latency_and_status(
     };
     let drops = shown("drops to monitor");
     assert!(drops >= count(&r, "drops_to_monitor"), "{line}\n{r}");
-    assert!(drops <= sim.counters[rc::DROPS_TO_MONITOR] + 1, "{line}");
+    assert!(
+        drops
+            <= sim
+                .counters_as::<ipc_types::RobotSimCounters>()
+                .drops_to_monitor
+                + 1,
+        "{line}"
+    );
     let (late, missing) = (shown("late "), shown("missing "));
     assert!(
         late + missing >= count(&r, "late") + count(&r, "missing"),
@@ -172,7 +178,7 @@ fn without_the_right_to_real_time_the_graph_runs_and_says_so_once_per_process() 
     );
     let mut obs = Observer::new(&prefix);
     obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
-        h.counters[rc::FRI_STATE] == ipc_types::fri_state::COMMAND
+        h.counters_as::<ipc_types::RobotSimCounters>().fri_state == ipc_types::fri_state::COMMAND
     });
     let lines = sup.lines.lock().unwrap().clone();
     for (name, prio) in [

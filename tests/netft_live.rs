@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use ipc_types::services::FT;
-use ipc_types::{ft_counters as fc, robot_sim_counters as rc, Wrench};
+use ipc_types::Wrench;
 use teleimp_netft::{Command, Record, Request};
 use teleimp_runtime::{Context, Subscriber};
 
@@ -129,7 +129,7 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
     obs.wait_for("robot-sim", Duration::from_secs(15), |_| true);
     let mut ft = spawn(FT_ACQUISITION, "ft-acquisition", &ft_args);
     obs.wait_for("ft-acquisition", Duration::from_secs(15), |h| {
-        h.counters[fc::SAMPLES] > 20
+        h.counters_as::<ipc_types::FtCounters>().samples > 20
     });
     let ctx =
         Context::without_signal_handler(&format!("test-netft-{}", std::process::id()), &prefix)
@@ -140,12 +140,14 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
     let h0 = obs.fresh("ft-acquisition");
     let samples = collect(&sub, Duration::from_secs(1));
     let h1 = obs.fresh("ft-acquisition");
-    let rate = (h1.counters[fc::SAMPLES] - h0.counters[fc::SAMPLES]) as f64 * 1e9
+    let rate = (h1.counters_as::<ipc_types::FtCounters>().samples
+        - h0.counters_as::<ipc_types::FtCounters>().samples) as f64
+        * 1e9
         / (h1.header.stamp_ns - h0.header.stamp_ns) as f64;
     println!(
         "{} samples collected; {rate:.1} Hz by the heartbeats; counters {:?}",
         samples.len(),
-        &h1.counters[..9]
+        h1.counters_as::<ipc_types::FtCounters>()
     );
     assert!(
         (100.0..=205.0).contains(&rate),
@@ -166,10 +168,17 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
     for w in &samples {
         assert!(w.header.origin_ns <= w.header.stamp_ns);
     }
-    assert_eq!(h1.counters[fc::GAPS], 0, "records lost");
-    assert_eq!(h1.counters[fc::BAD], 0);
-    assert_eq!(h1.counters[fc::REORDERED], 0);
-    assert!(h1.counters[fc::RECORDS] >= h1.counters[fc::SAMPLES]);
+    assert_eq!(
+        h1.counters_as::<ipc_types::FtCounters>().gaps,
+        0,
+        "records lost"
+    );
+    assert_eq!(h1.counters_as::<ipc_types::FtCounters>().bad, 0);
+    assert_eq!(h1.counters_as::<ipc_types::FtCounters>().reordered, 0);
+    assert!(
+        h1.counters_as::<ipc_types::FtCounters>().records
+            >= h1.counters_as::<ipc_types::FtCounters>().samples
+    );
 
     // 2. Malformed requests to robot-sim's RDT port are counted and ignored.
     let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -191,21 +200,42 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
         probe.send_to(d, &rdt_addr).unwrap();
     }
     let after = obs.wait_for("robot-sim", Duration::from_secs(5), |h| {
-        h.counters[rc::NETFT_BAD_REQUESTS] >= before.counters[rc::NETFT_BAD_REQUESTS] + 5
+        h.counters_as::<ipc_types::RobotSimCounters>()
+            .netft_bad_requests
+            >= before
+                .counters_as::<ipc_types::RobotSimCounters>()
+                .netft_bad_requests
+                + 5
     });
     assert_eq!(
-        after.counters[rc::NETFT_BAD_REQUESTS],
-        before.counters[rc::NETFT_BAD_REQUESTS] + 5
+        after
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .netft_bad_requests,
+        before
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .netft_bad_requests
+            + 5
     );
     assert_eq!(
-        after.counters[rc::NETFT_REQUESTS],
-        before.counters[rc::NETFT_REQUESTS]
+        after
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .netft_requests,
+        before
+            .counters_as::<ipc_types::RobotSimCounters>()
+            .netft_requests
     );
-    let records = obs.fresh("ft-acquisition").counters[fc::RECORDS];
+    let records = obs
+        .fresh("ft-acquisition")
+        .counters_as::<ipc_types::FtCounters>()
+        .records;
     let h = obs.wait_for("ft-acquisition", Duration::from_secs(5), |h| {
-        h.counters[fc::RECORDS] > records + 100
+        h.counters_as::<ipc_types::FtCounters>().records > records + 100
     });
-    assert_eq!(h.counters[fc::GAPS], 0, "the stream was disturbed");
+    assert_eq!(
+        h.counters_as::<ipc_types::FtCounters>().gaps,
+        0,
+        "the stream was disturbed"
+    );
     assert!(alive(robot.pid() as u64) && alive(ft.pid() as u64));
 
     // 3. Datagrams from a foreign socket to ft-acquisition are refused, and not used: this
@@ -219,9 +249,9 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
     probe.send_to(&foreign.encode(), &ft_local).unwrap();
     probe.send_to(&[1, 2, 3, 4, 5], &ft_local).unwrap();
     let h = obs.wait_for("ft-acquisition", Duration::from_secs(5), |h| {
-        h.counters[fc::BAD] >= 2
+        h.counters_as::<ipc_types::FtCounters>().bad >= 2
     });
-    assert_eq!(h.counters[fc::BAD], 2);
+    assert_eq!(h.counters_as::<ipc_types::FtCounters>().bad, 2);
     let samples = collect(&sub, Duration::from_millis(300));
     assert_reads(
         &samples,
@@ -232,7 +262,10 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
     );
     let h = obs.fresh("ft-acquisition");
     assert_eq!(
-        (h.counters[fc::GAPS], h.counters[fc::REORDERED]),
+        (
+            h.counters_as::<ipc_types::FtCounters>().gaps,
+            h.counters_as::<ipc_types::FtCounters>().reordered
+        ),
         (0, 0),
         "the foreign record disturbed the sequence accounting"
     );
@@ -244,16 +277,23 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
         .expect("robot-sim stopped");
     assert!(status.success(), "robot-sim ended with {status:?}");
     let silent = obs.wait_for("ft-acquisition", Duration::from_secs(5), |h| {
-        h.counters[fc::RESTARTS] >= 1
+        h.counters_as::<ipc_types::FtCounters>().restarts >= 1
     });
     let robot = spawn(ROBOT_SIM, "robot-sim", &robot_args);
     let back = obs.wait_for("ft-acquisition", Duration::from_secs(15), |h| {
-        h.counters[fc::RECORDS] > silent.counters[fc::RECORDS] + 100
+        h.counters_as::<ipc_types::FtCounters>().records
+            > silent.counters_as::<ipc_types::FtCounters>().records + 100
     });
-    println!("after the restart: counters {:?}", &back.counters[..9]);
-    assert!(back.counters[fc::STALE] > h1.counters[fc::STALE]);
-    assert_eq!(back.counters[fc::GAPS], 0);
-    assert_eq!(back.counters[fc::REORDERED], 0);
+    println!(
+        "after the restart: counters {:?}",
+        back.counters_as::<ipc_types::FtCounters>()
+    );
+    assert!(
+        back.counters_as::<ipc_types::FtCounters>().stale
+            > h1.counters_as::<ipc_types::FtCounters>().stale
+    );
+    assert_eq!(back.counters_as::<ipc_types::FtCounters>().gaps, 0);
+    assert_eq!(back.counters_as::<ipc_types::FtCounters>().reordered, 0);
     drop(collect(&sub, Duration::from_millis(50)));
 
     // 5. ft-acquisition stops the stream when it ends.
@@ -265,8 +305,8 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
     let a = obs.fresh("robot-sim");
     let b = obs.fresh("robot-sim");
     assert_eq!(
-        a.counters[rc::NETFT_RECORDS],
-        b.counters[rc::NETFT_RECORDS],
+        a.counters_as::<ipc_types::RobotSimCounters>().netft_records,
+        b.counters_as::<ipc_types::RobotSimCounters>().netft_records,
         "robot-sim still streams"
     );
 
@@ -276,7 +316,7 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
     ft_args.push("--bias");
     let ft = spawn(FT_ACQUISITION, "ft-acquisition", &ft_args);
     obs.wait_for("ft-acquisition", Duration::from_secs(15), |h| {
-        h.counters[fc::SAMPLES] > 20 && h.pid == ft.pid() as u64
+        h.counters_as::<ipc_types::FtCounters>().samples > 20 && h.pid == ft.pid() as u64
     });
     sub.receive_all(|_| {}).unwrap();
     let samples = collect(&sub, Duration::from_millis(600));
@@ -289,7 +329,13 @@ fn netft_rdt_between_robot_sim_and_ft_acquisition() {
         (5.0 * NOISE_FORCE, 5.0 * NOISE_TORQUE),
     );
     let h = obs.fresh("ft-acquisition");
-    assert_eq!((h.counters[fc::GAPS], h.counters[fc::BAD]), (0, 0));
+    assert_eq!(
+        (
+            h.counters_as::<ipc_types::FtCounters>().gaps,
+            h.counters_as::<ipc_types::FtCounters>().bad
+        ),
+        (0, 0)
+    );
 
     drop((sub, ctx));
     for mut g in [ft, robot] {

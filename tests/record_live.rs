@@ -101,9 +101,12 @@ fn sensor_graph(dir: &Path, recorder: Option<&Path>) -> PathBuf {
     path
 }
 
-/// Waits until `name`'s heartbeat says it has published `n` samples (counter 0).
+/// Waits until `name`'s heartbeat says it has handled `n` samples (its counter `samples`).
 fn wait_for_samples(obs: &mut Observer, name: &str, n: u64) {
-    obs.wait_for(name, Duration::from_secs(30), |h| h.counters[0] >= n);
+    obs.wait_for(name, Duration::from_secs(30), |h| {
+        h.named_counters()
+            .any(|(counter, v)| counter == "samples" && v >= n)
+    });
 }
 
 /// `teleimp down`, then the supervisor's clean exit; returns its output lines.
@@ -272,7 +275,7 @@ fn a_recorder_killed_after_5_s_is_recovered_and_damaged_files_are_refused() {
     let sup = Supervisor::start(&graph, &prefix);
     let mut obs = Observer::new(&prefix);
     obs.wait_for("ft-acquisition", Duration::from_secs(20), |h| {
-        h.counters[0] > 10
+        h.counters_as::<ipc_types::FtCounters>().samples > 10
     });
     let file = tmp.0.join("killed.mcap");
     let mut rec = spawn(
@@ -281,7 +284,7 @@ fn a_recorder_killed_after_5_s_is_recovered_and_damaged_files_are_refused() {
         &["record", "--out", file.to_str().unwrap()],
     );
     obs.wait_for("recorder", Duration::from_secs(10), |h| {
-        h.counters[ipc_types::recorder_counters::WRITTEN] > 0
+        h.counters_as::<ipc_types::RecorderCounters>().written > 0
     });
     std::thread::sleep(Duration::from_secs(5));
     rec.child.kill().unwrap();
@@ -488,7 +491,7 @@ fn a_service_that_appears_later_is_recorded_too() {
     );
     let services = ipc_types::services::ALL.len() as u64;
     obs.wait_for("recorder", Duration::from_secs(10), |h| {
-        h.counters[ipc_types::recorder_counters::SERVICES] == services
+        h.counters_as::<ipc_types::RecorderCounters>().services == services
     });
     // A service outside ipc_types::services::ALL, of a known sample type, published at
     // 1 kHz until the recorder (listing the services once a second) has found it, then for
@@ -514,7 +517,9 @@ fn a_service_that_appears_later_is_recorded_too() {
         std::thread::sleep(Duration::from_millis(1));
         if after_found.is_none() {
             obs.poll();
-            if obs.latest["recorder"].counters[ipc_types::recorder_counters::SERVICES]
+            if obs.latest["recorder"]
+                .counters_as::<ipc_types::RecorderCounters>()
+                .services
                 == services + 1
             {
                 after_found = Some(sent);
@@ -522,7 +527,7 @@ fn a_service_that_appears_later_is_recorded_too() {
         }
     }
     obs.wait_for("recorder", Duration::from_secs(10), |h| {
-        h.counters[ipc_types::recorder_counters::WRITTEN] >= sent
+        h.counters_as::<ipc_types::RecorderCounters>().written >= sent
     });
     drop((publisher, ctx));
     let status = rec

@@ -8,7 +8,6 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use ipc_types::acquisition_counters as ac;
 
 const EMG_ACQ: &str = env!("CARGO_BIN_EXE_emg-acquisition");
 const MOCAP_ACQ: &str = env!("CARGO_BIN_EXE_mocap-acquisition");
@@ -83,7 +82,7 @@ after = ["robot-sim"]
     let mut obs = Observer::new(&prefix);
     // Two seconds of steady state after every stream has started.
     obs.wait_for("ft-acquisition", Duration::from_secs(15), |h| {
-        h.counters[ac::SAMPLES] > 100
+        h.counters_as::<ipc_types::AcquisitionCounters>().samples > 100
     });
     std::thread::sleep(Duration::from_secs(2));
     let status = teleimp(&prefix, &["status"]);
@@ -103,7 +102,11 @@ after = ["robot-sim"]
             "{name} at {rate} Hz, not {nominal}\n{table}"
         );
         let h = obs.fresh(name);
-        counts.push((name, h.counters[ac::SAMPLES], gaps));
+        counts.push((
+            name,
+            h.counters_as::<ipc_types::AcquisitionCounters>().samples,
+            gaps,
+        ));
     }
     for (name, samples, gaps) in counts {
         // Gaps are samples a stalled process had to skip (more than 50 ms behind) or
@@ -115,8 +118,15 @@ after = ["robot-sim"]
         );
     }
     let ft = obs.fresh("ft-acquisition");
-    assert_eq!(ft.counters[ac::BAD], 0, "RDT datagrams refused");
-    assert!(ft.counters[ipc_types::ft_counters::RECORDS] >= ft.counters[ac::SAMPLES]);
+    assert_eq!(
+        ft.counters_as::<ipc_types::AcquisitionCounters>().bad,
+        0,
+        "RDT datagrams refused"
+    );
+    assert!(
+        ft.counters_as::<ipc_types::FtCounters>().records
+            >= ft.counters_as::<ipc_types::AcquisitionCounters>().samples
+    );
     drop(obs);
     assert!(teleimp(&prefix, &["down"]).status.success());
     assert!(sup

@@ -8,9 +8,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use ipc_types::services::{ROBOT_COMMAND, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP};
-use ipc_types::{
-    command_flags as cf, fri_state, robot_sim_counters as rc, JointCommand, JointTarget, LoopTrace,
-};
+use ipc_types::{command_flags as cf, fri_state, JointCommand, JointTarget, LoopTrace};
 use teleimp_runtime::{Context, Subscriber};
 
 fn write_graph(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
@@ -51,7 +49,8 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     let mut sup = Supervisor::start(&write_graph(&tmp.0, port), &prefix);
     let mut obs = Observer::new(&prefix);
     obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
-        h.counters[rc::FRI_STATE] == fri_state::COMMAND && h.counters[rc::CONTROL_MODE] == 3
+        h.counters_as::<ipc_types::RobotSimCounters>().fri_state == fri_state::COMMAND
+            && h.counters_as::<ipc_types::RobotSimCounters>().control_mode == 3
     });
     let ctx =
         Context::without_signal_handler(&format!("test-solvers-{}", std::process::id()), &prefix)
@@ -105,7 +104,8 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     );
     // A trace per tick the robot was answered: compared with robot-sim's own count over
     // about the same 3 s (heartbeats at 10 Hz blur the ends), not with the wall clock.
-    let answered = sim.counters[rc::ANSWERS_OK] - sim0.counters[rc::ANSWERS_OK];
+    let answered = sim.counters_as::<ipc_types::RobotSimCounters>().answers_ok
+        - sim0.counters_as::<ipc_types::RobotSimCounters>().answers_ok;
     assert!(
         ticks > 1000 && ticks as f64 >= 0.9 * answered as f64,
         "{ticks} traces for {answered} answers"
@@ -124,8 +124,14 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         stiffness_matches as f64 > 0.9 * ticks as f64,
         "K_c not sent: {stiffness_matches}"
     );
-    assert_eq!(sim.counters[rc::FRI_STATE], fri_state::COMMAND);
-    assert_eq!(sim.counters[rc::LIMIT_STOPS], 0);
+    assert_eq!(
+        sim.counters_as::<ipc_types::RobotSimCounters>().fri_state,
+        fri_state::COMMAND
+    );
+    assert_eq!(
+        sim.counters_as::<ipc_types::RobotSimCounters>().limit_stops,
+        0
+    );
     drop((traces, commands, effort, cms, ctx, obs));
     assert!(teleimp(&prefix, &["down"]).status.success());
     assert!(sup
@@ -147,7 +153,7 @@ fn the_flange_follows_the_operators_wrist() {
     let mut sup = Supervisor::start(&write_graph(&tmp.0, port), &prefix);
     let mut obs = Observer::new(&prefix);
     obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
-        h.counters[rc::FRI_STATE] == fri_state::COMMAND
+        h.counters_as::<ipc_types::RobotSimCounters>().fri_state == fri_state::COMMAND
     });
     let ctx =
         Context::without_signal_handler(&format!("test-mocap-{}", std::process::id()), &prefix)
@@ -208,7 +214,10 @@ fn the_flange_follows_the_operators_wrist() {
     println!("flange x {x0:.4} -> {x1:.4} m for a 0.0200 m wrist motion");
     assert!((x1 - x0 - 0.02).abs() < 0.002, "flange moved {} m", x1 - x0);
     let sim = obs.fresh("robot-sim");
-    assert_eq!(sim.counters[rc::FRI_STATE], fri_state::COMMAND);
+    assert_eq!(
+        sim.counters_as::<ipc_types::RobotSimCounters>().fri_state,
+        fri_state::COMMAND
+    );
     drop((mocap, states, ctx, obs));
     assert!(teleimp(&prefix, &["down"]).status.success());
     assert!(sup
@@ -272,9 +281,19 @@ fn the_cartesian_baseline_holds_the_robot_over_the_additional_torque() {
     assert!(n >= 1500 && zero_stiffness == n);
     assert!(with_torque as f64 > 0.9 * n as f64);
     assert!(drift < 2e-3, "the flange drifted {drift} m");
-    assert_eq!(sim.counters[rc::FRI_STATE], fri_state::COMMAND);
-    assert_eq!(sim.counters[rc::CONTROL_MODE], 3);
-    assert_eq!(sim.counters[rc::LIMIT_STOPS], 0);
+    assert_eq!(
+        sim.counters_as::<ipc_types::RobotSimCounters>().fri_state,
+        fri_state::COMMAND
+    );
+    assert_eq!(
+        sim.counters_as::<ipc_types::RobotSimCounters>()
+            .control_mode,
+        3
+    );
+    assert_eq!(
+        sim.counters_as::<ipc_types::RobotSimCounters>().limit_stops,
+        0
+    );
     drop((commands, states, ctx));
     g.down();
 }

@@ -10,11 +10,14 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use ipc_types::{monotonic_ns, robot_sim_counters as rc, Heartbeat};
+use ipc_types::{monotonic_ns, Heartbeat};
 
 /// robot-sim's (late, missing) answers.
 fn misses(h: &Heartbeat) -> (u64, u64) {
-    (h.counters[rc::LATE], h.counters[rc::MISSING])
+    (
+        h.counters_as::<ipc_types::RobotSimCounters>().late,
+        h.counters_as::<ipc_types::RobotSimCounters>().missing,
+    )
 }
 
 #[test]

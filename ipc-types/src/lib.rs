@@ -17,7 +17,6 @@ use iceoryx2::prelude::ZeroCopySend;
 
 pub mod clock;
 pub mod control;
-pub mod limits;
 pub mod schema;
 pub mod services;
 
@@ -408,137 +407,233 @@ pub mod process_state {
     }
 }
 
-/// Meaning of [`Heartbeat::counters`] for robot-sim.
-pub mod robot_sim_counters {
-    pub const MEASUREMENTS: usize = 0;
-    pub const ANSWERS_OK: usize = 1;
-    pub const LATE: usize = 2;
-    pub const MISSING: usize = 3;
-    pub const BAD_ANSWERS: usize = 4;
-    pub const FRI_STATE: usize = 5;
-    pub const FRI_QUALITY: usize = 6;
-    pub const LIMIT_STOPS: usize = 7;
-    /// FRI control mode code (robot.control).
-    pub const CONTROL_MODE: usize = 8;
-    pub const MODE_REFUSALS: usize = 9;
-    /// Simulation steps whose state became non-finite (reset and stopped).
-    pub const SIM_FAULTS: usize = 10;
-    /// Net F/T RDT records sent by the simulated wrist sensor.
-    pub const NETFT_RECORDS: usize = 11;
-    /// RDT requests served (start, stop, bias, latch reset).
-    pub const NETFT_REQUESTS: usize = 12;
-    /// RDT datagrams refused: malformed, unknown or unsupported commands.
-    pub const NETFT_BAD_REQUESTS: usize = 13;
-    /// robot-sim's own overruns (see [`crate::RobotTrace`]).
-    pub const OVERRUNS: usize = 14;
-    /// Drops from command to monitor mode.
-    pub const DROPS_TO_MONITOR: usize = 15;
+/// Declares the typed heartbeat counters of one kind of process: a struct of named `u64`
+/// fields, carried in [`Heartbeat::counters`] in declaration order with
+/// [`Heartbeat::kind`] = `KIND`, so that `teleimp status` and the tests read them by name.
+macro_rules! heartbeat_counters {
+    ($(
+        $(#[$meta:meta])*
+        $name:ident = $kind:literal {
+            $( $(#[$fmeta:meta])* $field:ident, )*
+        }
+    )*) => {
+        $(
+            $(#[$meta])*
+            #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+            pub struct $name {
+                $( $(#[$fmeta])* pub $field: u64, )*
+            }
+
+            impl $name {
+                /// The value of [`Heartbeat::kind`] for these counters.
+                pub const KIND: u64 = $kind;
+                /// The field names, in wire order.
+                pub const NAMES: &'static [&'static str] = &[$(stringify!($field)),*];
+
+                pub fn to_array(&self) -> [u64; HEARTBEAT_COUNTERS] {
+                    let values = [$(self.$field),*];
+                    let mut a = [0; HEARTBEAT_COUNTERS];
+                    a[..values.len()].copy_from_slice(&values);
+                    a
+                }
+
+                pub fn from_array(a: &[u64; HEARTBEAT_COUNTERS]) -> Self {
+                    let mut it = a.iter().copied();
+                    Self { $( $field: it.next().unwrap_or(0), )* }
+                }
+            }
+
+            const _: () = assert!($name::NAMES.len() <= HEARTBEAT_COUNTERS);
+
+            impl HeartbeatCounters for $name {
+                const KIND: u64 = $kind;
+                fn to_array(&self) -> [u64; HEARTBEAT_COUNTERS] {
+                    $name::to_array(self)
+                }
+                fn from_array(a: &[u64; HEARTBEAT_COUNTERS]) -> Self {
+                    $name::from_array(a)
+                }
+            }
+        )*
+
+        /// The counter names of a heartbeat of `kind` (empty for an unknown kind).
+        pub fn counter_names(kind: u64) -> &'static [&'static str] {
+            match kind {
+                $( $kind => $name::NAMES, )*
+                _ => &[],
+            }
+        }
+    };
 }
 
-/// Meaning of [`Heartbeat::counters`] for fri-bridge.
-pub mod fri_bridge_counters {
-    pub const ANSWERED: usize = 0;
-    pub const BAD_DATAGRAMS: usize = 1;
-    pub const DEADLINE_MISSES: usize = 2;
-    pub const SAFETY_INTERVENTIONS: usize = 3;
-    pub const FRI_STATE: usize = 4;
-    pub const SEND_ERRORS: usize = 5;
-    /// Queued older measurements not answered (the newest was).
-    pub const STALE_SKIPPED: usize = 6;
+/// Typed counters carried by a heartbeat.
+pub trait HeartbeatCounters: Copy + Default {
+    const KIND: u64;
+    fn to_array(&self) -> [u64; HEARTBEAT_COUNTERS];
+    fn from_array(a: &[u64; HEARTBEAT_COUNTERS]) -> Self;
 }
 
-/// Meaning of [`Heartbeat::counters`] for the acquisition processes (emg-, mocap- and
-/// ft-acquisition).
-pub mod acquisition_counters {
-    /// Samples published.
-    pub const SAMPLES: usize = 0;
-    /// Samples published more than a period after they were due.
-    pub const LATE: usize = 1;
-    /// Samples missing from the stream: skipped after a stall, lost by the sensor (a
-    /// sequence gap) or interpolated across missing rows of a replayed file.
-    pub const GAPS: usize = 2;
-    /// Datagrams or records refused (malformed, from a foreign address).
-    pub const BAD: usize = 3;
-    /// Periods in which the sensor delivered nothing new (nothing published).
-    pub const STALE: usize = 4;
-    /// Times a replayed file started over (--loop).
-    pub const LOOPS: usize = 5;
+/// A heartbeat without counters (tools, helpers).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct NoCounters;
+
+impl HeartbeatCounters for NoCounters {
+    const KIND: u64 = 0;
+    fn to_array(&self) -> [u64; HEARTBEAT_COUNTERS] {
+        [0; HEARTBEAT_COUNTERS]
+    }
+    fn from_array(_: &[u64; HEARTBEAT_COUNTERS]) -> Self {
+        NoCounters
+    }
 }
 
-/// Meaning of [`Heartbeat::counters`] for stiffness-estimator.
-pub mod estimator_counters {
-    /// EMG samples processed.
-    pub const SAMPLES: usize = 0;
-    /// Estimates published.
-    pub const ESTIMATES: usize = 1;
-    /// EMG sequence numbers skipped (samples lost before the estimator saw them).
-    pub const GAPS: usize = 2;
-    /// seq of the newest estimate computed (published or not).
-    pub const LAST_SEQ: usize = 3;
-    /// The publishing window on estimator/stiffness (see `EstimatorCommand`).
-    pub const PUBLISH_FROM: usize = 4;
-    pub const PUBLISH_UNTIL: usize = 5;
-    /// Estimates published on estimator/standby instead.
-    pub const STANDBY_ESTIMATES: usize = 6;
-    /// Commands that arrived after their boundary had passed (the handover came too late).
-    pub const LATE_COMMANDS: usize = 7;
-    /// Times sensors/emg started over (a restarted or looping source).
-    pub const SOURCE_RESTARTS: usize = 8;
-}
+heartbeat_counters! {
+    /// robot-sim's counters.
+    RobotSimCounters = 1 {
+        measurements,
+        answers_ok,
+        late,
+        missing,
+        bad_answers,
+        fri_state,
+        fri_quality,
+        limit_stops,
+        /// FRI control mode code (robot.control).
+        control_mode,
+        mode_refusals,
+        /// Simulation steps whose state became non-finite (reset and stopped).
+        sim_faults,
+        /// Net F/T RDT records sent by the simulated wrist sensor.
+        netft_records,
+        /// RDT requests served (start, stop, bias, latch reset).
+        netft_requests,
+        /// RDT datagrams refused: malformed, unknown or unsupported commands.
+        netft_bad_requests,
+        /// robot-sim's own overruns (see [`crate::RobotTrace`]).
+        overruns,
+        /// Drops from command to monitor mode.
+        drops_to_monitor,
+    }
 
-/// Meaning of [`Heartbeat::counters`] for the solvers.
-pub mod solver_counters {
-    /// Targets published.
-    pub const STEPS: usize = 0;
-    /// States skipped (non-finite or out-of-limit q_cmd, or a singular step).
-    pub const SKIPPED: usize = 1;
-    /// Compute time of the last step and the worst so far, ns.
-    pub const COMPUTE_NS_LAST: usize = 2;
-    pub const COMPUTE_NS_MAX: usize = 3;
-    /// Steps with CDS frozen near a singularity (cms-cds-solver).
-    pub const FROZEN: usize = 4;
-}
+    /// fri-bridge's counters.
+    FriBridgeCounters = 2 {
+        answered,
+        bad_datagrams,
+        /// Answers without the target of a running solver.
+        deadline_misses,
+        /// Commands the safety layer changed.
+        safety_interventions,
+        fri_state,
+        send_errors,
+        /// Queued older measurements not answered (the newest was).
+        stale_skipped,
+    }
 
-/// Meaning of [`Heartbeat::counters`] for the recorder (`teleimp record`).
-pub mod recorder_counters {
-    /// Messages handed to the writer thread.
-    pub const RECEIVED: usize = 0;
-    /// Messages written to the file(s).
-    pub const WRITTEN: usize = 1;
-    /// Samples missing from a publisher's sequence (lost before the recorder read them).
-    pub const SEQ_GAPS: usize = 2;
-    /// Messages dropped because the writer thread fell behind.
-    pub const DROPPED: usize = 3;
-    /// Services subscribed to.
-    pub const SERVICES: usize = 4;
-    /// Bytes written, all files.
-    pub const BYTES: usize = 5;
-    /// Files started (1 + rotations).
-    pub const FILES: usize = 6;
-    /// Flushes (chunk closed, data handed to the OS).
-    pub const FLUSHES: usize = 7;
-}
+    /// The acquisition processes' counters (emg- and mocap-acquisition).
+    AcquisitionCounters = 3 {
+        /// Samples published.
+        samples,
+        /// Samples published more than a period after they were due.
+        late,
+        /// Samples missing from the stream: skipped after a stall, lost by the sensor (a
+        /// sequence gap) or interpolated across missing rows of a replayed file.
+        gaps,
+        /// Datagrams or records refused (malformed, from a foreign address).
+        bad,
+        /// Periods in which the sensor delivered nothing new (nothing published).
+        stale,
+        /// Times a replayed file started over (--loop).
+        loops,
+    }
 
-/// Meaning of [`Heartbeat::counters`] for `teleimp replay`.
-pub mod replay_counters {
-    /// Messages published.
-    pub const PUBLISHED: usize = 0;
-    /// Passes through the file (more than one with --loop).
-    pub const PASSES: usize = 1;
-}
+    /// ft-acquisition's counters: the acquisition counters, then the Net F/T source's.
+    FtCounters = 4 {
+        samples,
+        late,
+        gaps,
+        bad,
+        stale,
+        loops,
+        /// Source records used (Net F/T RDT records; several per 200 Hz period).
+        records,
+        /// Duplicate or out-of-order records, dropped.
+        reordered,
+        /// Records whose status word was not 0 (used, and counted).
+        flagged,
+        /// Start requests re-sent because the sensor fell silent.
+        restarts,
+    }
 
-/// Meaning of [`Heartbeat::counters`] for ft-acquisition: the acquisition counters, then
-/// the Net F/T source's own.
-pub mod ft_counters {
-    pub use super::acquisition_counters::*;
-    /// Source records used (Net F/T RDT records; several per 200 Hz period).
-    pub const RECORDS: usize = 6;
-    /// Duplicate or out-of-order records, dropped.
-    pub const REORDERED: usize = 7;
-    /// Records whose status word was not 0 (used, and counted).
-    pub const FLAGGED: usize = 8;
-    /// Start requests re-sent because the sensor fell silent.
-    pub const RESTARTS: usize = 9;
+    /// stiffness-estimator's counters.
+    EstimatorCounters = 5 {
+        /// EMG samples processed.
+        samples,
+        /// Estimates published.
+        estimates,
+        /// EMG sequence numbers skipped (samples lost before the estimator saw them).
+        gaps,
+        /// seq of the newest estimate computed (published or not).
+        last_seq,
+        /// The publishing window on estimator/stiffness (see `EstimatorCommand`).
+        publish_from,
+        publish_until,
+        /// Estimates published on estimator/standby instead.
+        standby_estimates,
+        /// Commands that arrived after their boundary had passed (the handover came too late).
+        late_commands,
+        /// Times sensors/emg started over (a restarted or looping source).
+        source_restarts,
+    }
+
+    /// The solvers' counters.
+    SolverCounters = 6 {
+        /// Targets published.
+        steps,
+        /// States skipped (non-finite or out-of-limit q_cmd, or a singular step).
+        skipped,
+        /// Compute time of the last step and the worst so far, ns.
+        compute_ns_last,
+        compute_ns_max,
+        /// Steps with CDS frozen near a singularity (cms-cds-solver).
+        frozen,
+    }
+
+    /// The recorder's counters (`teleimp record`).
+    RecorderCounters = 7 {
+        /// Messages handed to the writer thread.
+        received,
+        /// Messages written to the file(s).
+        written,
+        /// Samples missing from a publisher's sequence (lost before the recorder read them).
+        seq_gaps,
+        /// Messages dropped because the writer thread fell behind.
+        dropped,
+        /// Services subscribed to.
+        services,
+        /// Bytes written, all files.
+        bytes,
+        /// Files started (1 + rotations).
+        files,
+        /// Flushes (chunk closed, data handed to the OS).
+        flushes,
+    }
+
+    /// `teleimp replay`'s counters.
+    ReplayCounters = 8 {
+        /// Messages published.
+        published,
+        /// Passes through the file (more than one with --loop).
+        passes,
+    }
+
+    /// The supervisor's counters (`teleimp up`).
+    SupervisorCounters = 9 {
+        /// Processes running, and not running.
+        running,
+        not_running,
+        /// Restarts so far, all processes.
+        restarts,
+    }
 }
 
 described! {
@@ -561,14 +656,31 @@ pub struct Heartbeat {
     pub ticks: u64,
     /// Main-loop rate over the last heartbeat period, Hz.
     pub rate_hz: f64,
-    /// Process-specific counters (see the `*_counters` modules).
+    /// Process-specific counters, of the layout [`Heartbeat::kind`] names (see
+    /// [`Heartbeat::counters_as`] and [`counter_names`]).
     pub counters: [u64; HEARTBEAT_COUNTERS],
+    /// Which [`HeartbeatCounters`] `counters` holds (0: none).
+    pub kind: u64,
 }
 }
 
 impl Heartbeat {
     /// Name length limit in bytes.
     pub const NAME_LEN: usize = 32;
+
+    /// The counters as `C`, whatever kind the heartbeat says (the caller knows which
+    /// process it reads; [`Heartbeat::kind`] tells a reader that does not).
+    pub fn counters_as<C: HeartbeatCounters>(&self) -> C {
+        C::from_array(&self.counters)
+    }
+
+    /// The counters by name: (name, value) of the heartbeat's kind.
+    pub fn named_counters(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
+        counter_names(self.kind)
+            .iter()
+            .zip(self.counters)
+            .map(|(n, v)| (*n, v))
+    }
 
     /// Stores `name`, cut at [`Self::NAME_LEN`] bytes on a character boundary.
     pub fn set_name(&mut self, name: &str) {

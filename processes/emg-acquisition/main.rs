@@ -10,11 +10,11 @@
 //!   filter: keep files at 2 kHz or more).
 //!
 //! Late, skipped and interpolated-over-a-gap samples are counted in the heartbeat
-//! (ipc_types::acquisition_counters).
+//! (ipc_types::AcquisitionCounters).
 
 use clap::{Parser, ValueEnum};
-use ipc_types::acquisition_counters as ac;
 use ipc_types::services::EMG;
+use ipc_types::AcquisitionCounters;
 use ipc_types::{monotonic_ns, process_state, EmgSample, N_EMG};
 use teleimp_replay::Cursor;
 use teleimp_runtime::clock::{graph_epoch_ns, SampleClock};
@@ -99,13 +99,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     // One wake-up per 1 ms frame of the 2 kHz stream: the samples due by then are published
     // in order, each stamped with its own due time, and the estimator is woken once.
     let mut clock = clock.in_frames(FRAME);
-    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
+    let mut counters = AcquisitionCounters::default();
     'run: while !shutdown::requested() {
         let now = clock.wait_frame();
         let mut published = 0;
         while clock.next_due_ns() <= now {
             let tick = clock.tick_at(now);
-            counters[ac::GAPS] += tick.skipped;
+            counters.gaps += tick.skipped;
             let t = clock.time_s(tick.index);
             let raw = match &mut samples {
                 Samples::Sim(sim) => {
@@ -115,11 +115,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 }
                 Samples::Replay(cursor) => match cursor.sample(t) {
                     Some((raw, gap)) => {
-                        counters[ac::GAPS] += gap as u64;
+                        counters.gaps += gap as u64;
                         raw
                     }
                     None if args.replay.repeat => {
-                        counters[ac::LOOPS] += 1;
+                        counters.loops += 1;
                         cursor.rewind();
                         clock = SampleClock::new(RATE_HZ, monotonic_ns()).in_frames(FRAME);
                         break;
@@ -127,7 +127,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     None => break 'run,
                 },
             };
-            counters[ac::LATE] += tick.late as u64;
+            counters.late += tick.late as u64;
             let mut s = EmgSample {
                 raw,
                 ..Default::default()
@@ -136,20 +136,17 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             s.header.origin_ns = tick.due_ns;
             publisher.publish(s, false)?;
             published += 1;
-            counters[ac::SAMPLES] += 1;
+            counters.samples += 1;
         }
         if published > 0 {
             publisher.notify()?;
         }
         publisher.maintain()?;
-        heartbeat.maybe_send(process_state::RUNNING, counters[ac::SAMPLES], counters)?;
+        heartbeat.maybe_send(process_state::RUNNING, counters.samples, counters)?;
     }
     println!(
         "{}: stopped after {} samples ({} late, {} gaps)",
-        ctx.name,
-        counters[ac::SAMPLES],
-        counters[ac::LATE],
-        counters[ac::GAPS]
+        ctx.name, counters.samples, counters.late, counters.gaps
     );
     Ok(())
 }

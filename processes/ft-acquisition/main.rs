@@ -23,13 +23,13 @@
 //!
 //! Sequence gaps, reordered records, malformed datagrams and datagrams from another
 //! address, late and skipped periods and interpolation across missing rows are counted in
-//! the heartbeat (ipc_types::ft_counters), the first of each kind also printed.
+//! the heartbeat (ipc_types::FtCounters), the first of each kind also printed.
 
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 
 use clap::{Args as ClapArgs, Parser, ValueEnum};
 use ipc_types::services::FT;
-use ipc_types::{ft_counters as fc, monotonic_ns, process_state, Wrench, HEARTBEAT_COUNTERS};
+use ipc_types::{monotonic_ns, process_state, FtCounters, Wrench};
 use teleimp_netft::{Client, Command, Ft, Mean, Refusal, Request, Scale};
 use teleimp_replay::Cursor;
 use teleimp_runtime::clock::{graph_epoch_ns, SampleClock};
@@ -114,8 +114,8 @@ trait Source {
     }
     /// The sample of the period ending now, `t` s of stream time after the start.
     fn sample(&mut self, t: f64) -> Next;
-    /// The source's own heartbeat counters (GAPS, BAD, RECORDS, ...).
-    fn counters(&self, _counters: &mut [u64; HEARTBEAT_COUNTERS]) {}
+    /// The source's own heartbeat counters (gaps, bad, records, ...).
+    fn counters(&self, _counters: &mut FtCounters) {}
     /// Ends the acquisition (stops a stream).
     fn finish(&mut self) {}
     /// Back to the start (a looped replay).
@@ -168,8 +168,8 @@ impl Source for Replay {
         }
     }
 
-    fn counters(&self, c: &mut [u64; HEARTBEAT_COUNTERS]) {
-        c[fc::GAPS] += self.gaps;
+    fn counters(&self, c: &mut FtCounters) {
+        c.gaps += self.gaps;
     }
 
     fn rewind(&mut self) {
@@ -355,14 +355,14 @@ impl Source for Netft {
         }
     }
 
-    fn counters(&self, c: &mut [u64; HEARTBEAT_COUNTERS]) {
+    fn counters(&self, c: &mut FtCounters) {
         let s = self.client.stats();
-        c[fc::GAPS] += s.missing;
-        c[fc::BAD] = self.bad;
-        c[fc::RECORDS] = self.records;
-        c[fc::REORDERED] = s.duplicates + s.out_of_order;
-        c[fc::FLAGGED] = self.flagged;
-        c[fc::RESTARTS] = self.restarts;
+        c.gaps += s.missing;
+        c.bad = self.bad;
+        c.records = self.records;
+        c.reordered = s.duplicates + s.out_of_order;
+        c.flagged = self.flagged;
+        c.restarts = self.restarts;
     }
 
     fn finish(&mut self) {
@@ -427,13 +427,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
     };
 
-    let mut counters = [0u64; HEARTBEAT_COUNTERS];
+    let mut counters = FtCounters::default();
     let mut skipped = 0;
     while !shutdown::requested() {
         source.wait_until(clock.next_due_ns())?;
         let tick = clock.tick_at(monotonic_ns());
         skipped += tick.skipped;
-        counters[fc::LATE] += tick.late as u64;
+        counters.late += tick.late as u64;
         match source.sample(clock.time_s(tick.index)) {
             Next::Sample(sample) => {
                 let mut w = Wrench {
@@ -444,35 +444,35 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 w.header.stamp_ns = monotonic_ns();
                 w.header.origin_ns = sample.origin_ns;
                 publisher.send(w)?;
-                counters[fc::SAMPLES] += 1;
+                counters.samples += 1;
             }
-            Next::Stale => counters[fc::STALE] += 1,
+            Next::Stale => counters.stale += 1,
             Next::End if args.replay.repeat => {
-                counters[fc::LOOPS] += 1;
+                counters.loops += 1;
                 source.rewind();
                 clock = SampleClock::new(rate_hz, monotonic_ns());
             }
             Next::End => break,
         }
-        counters[fc::GAPS] = skipped;
+        counters.gaps = skipped;
         source.counters(&mut counters);
-        heartbeat.maybe_send(process_state::RUNNING, counters[fc::SAMPLES], counters)?;
+        heartbeat.maybe_send(process_state::RUNNING, counters.samples, counters)?;
     }
     source.finish();
-    counters[fc::GAPS] = skipped;
+    counters.gaps = skipped;
     source.counters(&mut counters);
-    heartbeat.send_now(process_state::STOPPING, counters[fc::SAMPLES], counters)?;
+    heartbeat.send_now(process_state::STOPPING, counters.samples, counters)?;
     println!(
         "{}: stopped after {} samples ({} late, {} stale periods, {} gaps); {} records, {} reordered, {} refused, {} restarts",
         ctx.name,
-        counters[fc::SAMPLES],
-        counters[fc::LATE],
-        counters[fc::STALE],
-        counters[fc::GAPS],
-        counters[fc::RECORDS],
-        counters[fc::REORDERED],
-        counters[fc::BAD],
-        counters[fc::RESTARTS],
+        counters.samples,
+        counters.late,
+        counters.stale,
+        counters.gaps,
+        counters.records,
+        counters.reordered,
+        counters.bad,
+        counters.restarts,
     );
     Ok(())
 }

@@ -10,27 +10,22 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use clap::Parser;
 use ipc_types::services::{MOCAP, ROBOT_STATE, SOLVER_MIN_EFFORT};
 use ipc_types::{
-    fri_state, mocap_valid, monotonic_ns, process_state, solver_counters as sc, JointTarget,
-    MocapFrame, RobotState,
+    fri_state, mocap_valid, monotonic_ns, JointTarget, MocapFrame, RobotState, SolverCounters,
 };
 use nalgebra::{Isometry3, Vector6};
 use serde::Deserialize;
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
 use teleimp_control::reference::{ReferenceConfig, TeleopReference};
 use teleimp_control::V7;
-use teleimp_robot_model::PayloadConfig;
-use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData};
-use teleimp_runtime::{config, try_run_waitset, ProcessArgs};
+use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData, LwrModel, PayloadConfig};
+use teleimp_runtime::config::{self, Invalid, Validate};
+use teleimp_runtime::node::{self, Error, Node};
+use teleimp_runtime::{Context, Polled, ProcessArgs, Publisher, Subscriber};
 
-/// min-effort-solver: minimum gravity effort in the null space of the flange task.
-#[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
+#[derive(Debug, clap::Args)]
 struct Args {
-    #[command(flatten)]
-    common: ProcessArgs,
     /// TOML configuration (see configs/solvers/min_effort.toml); built-in defaults otherwise.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -66,139 +61,167 @@ impl Default for Config {
     }
 }
 
-impl Config {
-    fn load(path: Option<&PathBuf>) -> Result<Self, config::ConfigError> {
-        let Some(path) = path else {
-            return Ok(Self::default());
-        };
-        let c: Config = config::load(path)?;
-        if !(c.k_p > 0.0 && c.k_p * c.dt < 2.0) {
-            return Err(config::invalid(
-                path,
-                "k_p",
-                "need 0 < k_p dt < 2 for a stable step",
-            ));
+impl Validate for Config {
+    fn validate(&self) -> Result<(), Invalid> {
+        if !(self.k_p > 0.0 && self.k_p * self.dt < 2.0) {
+            return Err(Invalid::new("k_p", "need 0 < k_p dt < 2 for a stable step"));
         }
-        if !(c.alpha >= 0.0 && c.alpha.is_finite()) {
-            return Err(config::invalid(path, "alpha", "must be >= 0"));
+        if !(self.alpha >= 0.0 && self.alpha.is_finite()) {
+            return Err(Invalid::new("alpha", "must be >= 0"));
         }
-        if !(c.speed_fraction > 0.0 && c.speed_fraction <= 1.0) {
-            return Err(config::invalid(
-                path,
-                "speed_fraction",
-                "must be within 0..=1",
-            ));
+        if !(self.speed_fraction > 0.0 && self.speed_fraction <= 1.0) {
+            return Err(Invalid::new("speed_fraction", "must be within 0..=1"));
         }
-        c.payload
+        self.payload
             .payload()
-            .map_err(|e| config::invalid(path, "payload", e))?;
-        c.reference
+            .map_err(|e| Invalid::new("payload", e))?;
+        self.reference
             .registration()
-            .map_err(|(key, reason)| config::invalid(path, key, reason))?;
-        if !(c.dt > 0.0 && c.dt <= 0.01) {
-            return Err(config::invalid(path, "dt", "must be within 0..=0.01 s"));
+            .map_err(|(key, reason)| Invalid::new(key, reason))?;
+        if !(self.dt > 0.0 && self.dt <= 0.01) {
+            return Err(Invalid::new("dt", "must be within 0..=0.01 s"));
         }
-        Ok(c)
+        Ok(())
+    }
+}
+
+struct MinEffortSolver {
+    states: Subscriber<RobotState>,
+    targets: Publisher<JointTarget>,
+    mocap: Polled<MocapFrame>,
+    reference: TeleopReference,
+    model: LwrModel,
+    data: LwrData,
+    params: MinEffortParams,
+    dt: f64,
+    /// The flange pose held since command mode began (the reference's anchor).
+    x_hold: Option<Isometry3<f64>>,
+    woken_ns: u64,
+    ticks: u64,
+    counters: SolverCounters,
+}
+
+impl Node for MinEffortSolver {
+    const NAME: &'static str = "min-effort-solver";
+    type Args = Args;
+    type Counters = SolverCounters;
+    type Prepared = Config;
+
+    fn prepare(args: Args) -> Result<Config, Error> {
+        Ok(config::load_validated(args.config.as_deref(), Self::NAME)?)
+    }
+
+    fn open(ctx: &Context, _: &ProcessArgs, cfg: Config) -> Result<Self, Error> {
+        let model = teleimp_robot_model::lwr4plus_with(cfg.payload.payload()?);
+        let mut params = MinEffortParams::for_model(&model);
+        params.k_p = cfg.k_p;
+        params.alpha = cfg.alpha;
+        params.speed_fraction = cfg.speed_fraction;
+        println!("{}: waiting for robot/state", ctx.name);
+        Ok(Self {
+            states: ctx.subscriber(&ROBOT_STATE)?,
+            targets: ctx.publisher(&SOLVER_MIN_EFFORT)?,
+            mocap: ctx.polled(&MOCAP)?,
+            reference: TeleopReference::new(cfg.reference.registration().map_err(|(_, r)| r)?),
+            model,
+            data: LwrData::default(),
+            params,
+            dt: cfg.dt,
+            x_hold: None,
+            woken_ns: 0,
+            ticks: 0,
+            counters: SolverCounters::default(),
+        })
+    }
+
+    fn wait(&mut self, max: Duration) -> Result<bool, Error> {
+        let woke = teleimp_runtime::wait_any_readable(&[self.states.raw_fd()], max)?;
+        self.woken_ns = monotonic_ns();
+        Ok(woke)
+    }
+
+    fn on_wake(&mut self) -> Result<(), Error> {
+        let Some(s) = self.states.latest()? else {
+            return Ok(());
+        };
+        self.ticks += 1;
+        if s.fri_state != fri_state::COMMAND {
+            self.x_hold = None;
+            self.reference.disengage();
+            self.mocap.receive_all(|_| {})?;
+            return Ok(());
+        }
+        let q = V7::from(s.q_cmd);
+        let (lower, upper) = (self.model.lower_limits(), self.model.upper_limits());
+        if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
+            self.counters.skipped += 1;
+            return Ok(());
+        }
+        let (model, data) = (&self.model, &mut self.data);
+        let anchor = *self.x_hold.get_or_insert_with(|| {
+            forward_kinematics(model, data, &q);
+            frame_pose(model, data, model.tip)
+        });
+        // The operator's reference while motion capture runs, else hold.
+        let reference = &mut self.reference;
+        self.mocap.receive_all(|f| {
+            reference.feed(
+                &f.wrist_pose,
+                f.valid_mask & mocap_valid::WRIST != 0,
+                &anchor,
+            );
+        })?;
+        let x_d = reference.current().unwrap_or(anchor);
+        let t0 = monotonic_ns();
+        let step = min_effort_step(
+            model,
+            data,
+            &q,
+            &x_d,
+            &Vector6::zeros(),
+            &self.params,
+            self.dt,
+        );
+        let now = monotonic_ns();
+        let mut t = JointTarget {
+            q: step.q.into(),
+            qdot: step.qdot.into(),
+            cost: step.cost,
+            compute_ns: now - t0,
+            woken_ns: self.woken_ns,
+            ..Default::default()
+        };
+        t.header.stamp_ns = now;
+        t.header.origin_ns = s.header.origin_ns;
+        self.targets.publish(t, true)?;
+        let c = &mut self.counters;
+        c.steps += 1;
+        c.compute_ns_last = now - t0;
+        c.compute_ns_max = c.compute_ns_max.max(now - t0);
+        Ok(())
+    }
+
+    fn after(&mut self) -> Result<(), Error> {
+        Ok(self.targets.maintain()?)
+    }
+
+    fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    fn counters(&self) -> SolverCounters {
+        self.counters
+    }
+
+    fn summary(&self) -> String {
+        format!("stopped after {} targets", self.counters.steps)
     }
 }
 
 fn main() -> std::process::ExitCode {
-    teleimp_runtime::run_main("min-effort-solver", run)
-}
-
-fn run() -> Result<(), Box<dyn std::error::Error>> {
-    let args = Args::parse();
-    let cfg = Config::load(args.config.as_ref())?;
-    let (ctx, mut heartbeat) = args.common.start("min-effort-solver")?;
-    let states = ctx.subscriber::<RobotState>(&ROBOT_STATE)?;
-    let targets = ctx.publisher::<JointTarget>(&SOLVER_MIN_EFFORT)?;
-    let mocap = ctx.polled::<MocapFrame>(&MOCAP)?;
-    let mut reference = TeleopReference::new(cfg.reference.registration().map_err(|(_, r)| r)?);
-    let waitset = ctx.waitset()?;
-    let _guard = waitset
-        .attach_notification(&states)
-        .map_err(|e| format!("cannot attach robot/state to the WaitSet: {e:?}"))?;
-    // Wakes the loop for the heartbeat while no robot/state arrives.
-    let _tick = waitset
-        .attach_interval(Duration::from_millis(100))
-        .map_err(|e| format!("cannot attach an interval to the WaitSet: {e:?}"))?;
-
-    let model = teleimp_robot_model::lwr4plus_with(cfg.payload.payload()?);
-    let mut params = MinEffortParams::for_model(&model);
-    params.k_p = cfg.k_p;
-    params.alpha = cfg.alpha;
-    params.speed_fraction = cfg.speed_fraction;
-    let mut data = LwrData::default();
-    let (lower, upper) = (model.lower_limits(), model.upper_limits());
-    let mut x_hold: Option<Isometry3<f64>> = None;
-    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
-    let mut ticks = 0u64;
-    println!("{}: waiting for robot/state", ctx.name);
-
-    try_run_waitset(&waitset, Duration::from_millis(100), |_| {
-        let woken_ns = monotonic_ns();
-        if let Some(s) = states.latest()? {
-            ticks += 1;
-            if s.fri_state != fri_state::COMMAND {
-                x_hold = None;
-                reference.disengage();
-                mocap.receive_all(|_| {})?;
-            } else {
-                let q = V7::from(s.q_cmd);
-                if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
-                    counters[sc::SKIPPED] += 1;
-                } else {
-                    let anchor = *x_hold.get_or_insert_with(|| {
-                        forward_kinematics(&model, &mut data, &q);
-                        frame_pose(&model, &data, model.tip)
-                    });
-                    // The operator's reference while motion capture runs, else hold.
-                    mocap.receive_all(|f| {
-                        reference.feed(
-                            &f.wrist_pose,
-                            f.valid_mask & mocap_valid::WRIST != 0,
-                            &anchor,
-                        );
-                    })?;
-                    let x_d = reference.current().unwrap_or(anchor);
-                    let t0 = monotonic_ns();
-                    let step = min_effort_step(
-                        &model,
-                        &mut data,
-                        &q,
-                        &x_d,
-                        &Vector6::zeros(),
-                        &params,
-                        cfg.dt,
-                    );
-                    let now = monotonic_ns();
-                    let mut t = JointTarget {
-                        q: step.q.into(),
-                        qdot: step.qdot.into(),
-                        cost: step.cost,
-                        compute_ns: now - t0,
-                        ..Default::default()
-                    };
-                    t.header.stamp_ns = now;
-                    t.header.origin_ns = s.header.origin_ns;
-                    t.woken_ns = woken_ns;
-                    targets.publish(t, true)?;
-                    counters[sc::STEPS] += 1;
-                    counters[sc::COMPUTE_NS_LAST] = now - t0;
-                    counters[sc::COMPUTE_NS_MAX] = counters[sc::COMPUTE_NS_MAX].max(now - t0);
-                }
-            }
-        }
-        targets.maintain()?;
-        heartbeat.maybe_send(process_state::RUNNING, ticks, counters)?;
-        Ok(())
-    })?;
-    println!(
-        "{}: stopped after {} targets",
-        ctx.name,
-        counters[sc::STEPS]
-    );
-    Ok(())
+    node::run::<MinEffortSolver>(
+        "min-effort-solver: minimum gravity effort in the null space of the flange task",
+    )
 }
 
 #[cfg(test)]
@@ -211,10 +234,12 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/configs/solvers/min_effort.toml"
         ));
-        assert_eq!(Config::load(Some(&path)).unwrap(), Config::default());
+        let load = |p: &std::path::Path| config::load_validated::<Config>(Some(p), "x");
+        assert_eq!(load(&path).unwrap(), Config::default());
+        Config::default().validate().unwrap();
         let bad = std::env::temp_dir().join(format!("min-effort-{}.toml", std::process::id()));
         std::fs::write(&bad, "k_p = 5000.0\n").unwrap();
-        assert_eq!(Config::load(Some(&bad)).unwrap_err().key, "k_p");
+        assert_eq!(load(&bad).unwrap_err().key, "k_p");
         std::fs::remove_file(&bad).unwrap();
     }
 }

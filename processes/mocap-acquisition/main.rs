@@ -10,19 +10,18 @@
 //!   as seen only when it was seen in both).
 //!
 //! Late, skipped and interpolated-over-a-gap samples are counted in the heartbeat
-//! (ipc_types::acquisition_counters).
+//! (ipc_types::AcquisitionCounters).
 
 use std::path::PathBuf;
 
 use clap::{Parser, ValueEnum};
-use ipc_types::acquisition_counters as ac;
 use ipc_types::services::MOCAP;
+use ipc_types::AcquisitionCounters;
 use ipc_types::{mocap_valid, monotonic_ns, process_state, MocapFrame};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use teleimp_replay::Cursor;
+use teleimp_replay::{mocap, Cursor};
 use teleimp_runtime::clock::{graph_epoch_ns, SampleClock};
 use teleimp_runtime::{config, shutdown, ProcessArgs, ReplayArgs};
-use teleimp_sim::arm::{ArmConfig, ArmTask, MocapGenerator};
+use teleimp_sim::arm::{ArmConfig, ArmFrame, ArmTask, MocapGenerator};
 use teleimp_sim::Scenario;
 
 /// mocap-acquisition: the operator's wrist pose and arm markers at 200 Hz.
@@ -75,26 +74,8 @@ struct Replay {
 
 impl Replay {
     fn open(path: &std::path::Path) -> Result<Self, Box<dyn std::error::Error>> {
-        let table = teleimp_replay::open(path, &teleimp_replay::MOCAP, &MOCAP, row_of)?;
-        for (row, line) in table.rows.iter().zip(&table.lines) {
-            let q = Vector3::new(row[4], row[5], row[6]).norm_squared() + row[3] * row[3];
-            if (q.sqrt() - 1.0).abs() > 0.1 {
-                return Err(format!(
-                    "{}:{line}: the wrist quaternion has norm {:.3}; a unit quaternion is needed",
-                    path.display(),
-                    q.sqrt()
-                )
-                .into());
-            }
-            if row[13].fract() != 0.0 || !(0.0..=7.0).contains(&row[13]) {
-                return Err(format!(
-                    "{}:{line}: valid = {} is not a marker mask 0..7",
-                    path.display(),
-                    row[13]
-                )
-                .into());
-            }
-        }
+        let table = teleimp_replay::open(path, &teleimp_replay::MOCAP, &MOCAP, mocap::row_of)?;
+        mocap::check_table(&table)?;
         Ok(Self {
             cursor: Cursor::new(table),
         })
@@ -102,72 +83,8 @@ impl Replay {
 
     /// The frame `t` s into the file and whether it lies in a gap; None past the end.
     fn frame(&mut self, t: f64) -> Option<(MocapFrame, bool)> {
-        let at = self.cursor.locate(t)?;
-        let table = &self.cursor.table;
-        let (a, b) = (&table.rows[at.index], &table.rows[at.index + 1]);
-        let v = table.lerp(at);
-        let quat = |r: &[f64; 14]| {
-            UnitQuaternion::from_quaternion(Quaternion::new(r[3], r[4], r[5], r[6]))
-        };
-        let (qa, mut qb) = (quat(a), quat(b));
-        if qa.coords.dot(&qb.coords) < 0.0 {
-            qb = UnitQuaternion::new_unchecked(-qb.into_inner());
-        }
-        let q = qa.try_slerp(&qb, at.weight, 1e-9).unwrap_or(qa);
-        // On a row: its own markers; between rows: those seen in both.
-        let mask = if at.weight == 0.0 {
-            a[13] as u64
-        } else {
-            (a[13] as u64) & (b[13] as u64)
-        };
-        let mut f = MocapFrame::default();
-        if mask & mocap_valid::WRIST != 0 {
-            let r = q.to_rotation_matrix();
-            for i in 0..3 {
-                for j in 0..3 {
-                    f.wrist_pose[i * 4 + j] = r[(i, j)];
-                }
-                f.wrist_pose[i * 4 + 3] = v[i];
-            }
-            f.wrist_pose[15] = 1.0;
-        }
-        if mask & mocap_valid::ELBOW != 0 {
-            f.elbow = [v[7], v[8], v[9]];
-        }
-        if mask & mocap_valid::SHOULDER != 0 {
-            f.shoulder = [v[10], v[11], v[12]];
-        }
-        f.valid_mask = mask;
-        Some((f, at.gap))
+        mocap::frame_at(&mut self.cursor, t)
     }
-}
-
-/// A recorded frame as a row of the MOCAP layout (an unseen wrist: identity orientation).
-fn row_of(f: &MocapFrame) -> [f64; 14] {
-    let p = &f.wrist_pose;
-    let q = if f.valid_mask & mocap_valid::WRIST != 0 {
-        let r = nalgebra::Matrix3::new(p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]);
-        UnitQuaternion::from_matrix(&r)
-    } else {
-        UnitQuaternion::identity()
-    };
-    let (e, s) = (f.elbow, f.shoulder);
-    [
-        p[3],
-        p[7],
-        p[11],
-        q.w,
-        q.i,
-        q.j,
-        q.k,
-        e[0],
-        e[1],
-        e[2],
-        s[0],
-        s[1],
-        s[2],
-        f.valid_mask as f64,
-    ]
 }
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
@@ -220,17 +137,17 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
     };
 
-    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
+    let mut counters = AcquisitionCounters::default();
     while !shutdown::requested() {
         let tick = clock.wait();
-        counters[ac::GAPS] += tick.skipped;
+        counters.gaps += tick.skipped;
         let t = clock.time_s(tick.index);
         let (mut frame, gap) = match &mut frames {
-            Frames::Sim(g) => (g.frame(t), false),
+            Frames::Sim(g) => (mocap_frame(&g.frame(t)), false),
             Frames::Replay(r) => match r.frame(t) {
                 Some(f) => f,
                 None if args.replay.repeat => {
-                    counters[ac::LOOPS] += 1;
+                    counters.loops += 1;
                     r.cursor.rewind();
                     clock = SampleClock::new(RATE_HZ, monotonic_ns());
                     continue;
@@ -238,20 +155,36 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 None => break,
             },
         };
-        counters[ac::GAPS] += gap as u64;
-        counters[ac::LATE] += tick.late as u64;
+        counters.gaps += gap as u64;
+        counters.late += tick.late as u64;
         frame.header.stamp_ns = monotonic_ns();
         frame.header.origin_ns = frame.header.stamp_ns;
         publisher.send(frame)?;
-        counters[ac::SAMPLES] += 1;
-        heartbeat.maybe_send(process_state::RUNNING, counters[ac::SAMPLES], counters)?;
+        counters.samples += 1;
+        heartbeat.maybe_send(process_state::RUNNING, counters.samples, counters)?;
     }
     println!(
         "{}: stopped after {} frames ({} late, {} gaps)",
-        ctx.name,
-        counters[ac::SAMPLES],
-        counters[ac::LATE],
-        counters[ac::GAPS]
+        ctx.name, counters.samples, counters.late, counters.gaps
     );
     Ok(())
+}
+
+/// The simulated arm's frame as sensors/mocap carries it: a marker not seen has its valid
+/// bit cleared and its values zero.
+fn mocap_frame(a: &ArmFrame) -> MocapFrame {
+    let mut f = MocapFrame::default();
+    if let Some(w) = a.wrist_pose {
+        f.wrist_pose = w;
+        f.valid_mask |= mocap_valid::WRIST;
+    }
+    if let Some(e) = a.elbow {
+        f.elbow = e;
+        f.valid_mask |= mocap_valid::ELBOW;
+    }
+    if let Some(sh) = a.shoulder {
+        f.shoulder = sh;
+        f.valid_mask |= mocap_valid::SHOULDER;
+    }
+    f
 }

@@ -27,7 +27,7 @@ use std::time::Duration;
 use clap::Parser;
 use ipc_types::services::TRACE_ROBOT;
 use ipc_types::{
-    monotonic_ns, process_state, robot_sim_counters as rc, robot_trace_flags as tf, RobotTrace,
+    monotonic_ns, process_state, robot_trace_flags as tf, RobotSimCounters, RobotTrace,
 };
 use serde::Deserialize;
 use teleimp_fri::robot::{QualityThresholds, Transition};
@@ -249,7 +249,8 @@ impl Config {
                 "must be within 0.0005..=0.1 s",
             ));
         }
-        if let Some(i) = (0..7).find(|&i| !ipc_types::limits::within_position(i, c.initial_q[i])) {
+        if let Some(i) = (0..7).find(|&i| !teleimp_fri::limits::within_position(i, c.initial_q[i]))
+        {
             return Err(config::invalid(
                 path,
                 format!("initial_q[{i}]"),
@@ -691,25 +692,27 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         traces.maintain()?;
         let session = robot.session();
         let c = session.counters();
-        let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
-        counters[rc::MEASUREMENTS] = c.measurements;
-        counters[rc::ANSWERS_OK] = c.answers_ok;
-        counters[rc::LATE] = c.late;
-        counters[rc::MISSING] = c.missing();
-        counters[rc::BAD_ANSWERS] = c.bad_answers;
-        counters[rc::FRI_STATE] = session.state() as u64;
-        counters[rc::FRI_QUALITY] = session.quality() as u64;
-        counters[rc::LIMIT_STOPS] = c.limit_stops;
-        counters[rc::CONTROL_MODE] = session.control_mode() as u64;
-        counters[rc::MODE_REFUSALS] = session.mode_refusals();
-        counters[rc::SIM_FAULTS] = totals.sim_faults;
-        counters[rc::OVERRUNS] = totals.overruns;
-        counters[rc::DROPS_TO_MONITOR] = totals.drops_to_monitor;
-        if let Some(ft) = &netft {
-            counters[rc::NETFT_RECORDS] = ft.records;
-            counters[rc::NETFT_REQUESTS] = ft.requests;
-            counters[rc::NETFT_BAD_REQUESTS] = ft.refused;
-        }
+        let (netft_records, netft_requests, netft_bad_requests) = netft
+            .as_ref()
+            .map_or((0, 0, 0), |ft| (ft.records, ft.requests, ft.refused));
+        let counters = RobotSimCounters {
+            measurements: c.measurements,
+            answers_ok: c.answers_ok,
+            late: c.late,
+            missing: c.missing(),
+            bad_answers: c.bad_answers,
+            fri_state: session.state() as u64,
+            fri_quality: session.quality() as u64,
+            limit_stops: c.limit_stops,
+            control_mode: session.control_mode() as u64,
+            mode_refusals: session.mode_refusals(),
+            sim_faults: totals.sim_faults,
+            netft_records,
+            netft_requests,
+            netft_bad_requests,
+            overruns: totals.overruns,
+            drops_to_monitor: totals.drops_to_monitor,
+        };
         heartbeat.maybe_send(process_state::RUNNING, c.measurements, counters)?;
 
         // A controller that never stalls keeps its period: after robot-sim's own overrun

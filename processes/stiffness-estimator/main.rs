@@ -8,8 +8,8 @@
 //! emg-acquisition's). It prints which. A new instance warms its filters from the EMG
 //! service's one-second history.
 //!
-//! Hot-swap: the estimate that ends on EMG sample n (n odd) has seq n / 2, so every
-//! instance numbers the same input the same way. An instance publishes on
+//! Hot-swap (teleimp_runtime::handover): the estimate that ends on EMG sample n (n odd) has
+//! seq n / 2, so every instance numbers the same input the same way. An instance publishes on
 //! estimator/stiffness only the seqs of its window (all of them, or none with --standby);
 //! the others go to estimator/standby, where the supervisor compares a candidate with the
 //! running instance. The supervisor moves the windows (estimator/control) so that the old
@@ -20,9 +20,12 @@ use std::time::Duration;
 
 use clap::Parser;
 use ipc_types::services::{EMG, ESTIMATOR_CONTROL, STIFFNESS, STIFFNESS_STANDBY};
-use ipc_types::{monotonic_ns, process_state, EmgSample, EstimatorCommand, StiffnessEstimate};
+use ipc_types::{
+    monotonic_ns, process_state, EmgSample, EstimatorCommand, EstimatorCounters, StiffnessEstimate,
+};
 use nalgebra::SVector;
 use teleimp_emg::{Envelope, OperatorFile};
+use teleimp_runtime::handover::{self, Arrival, Window};
 use teleimp_runtime::{config, try_run_waitset, ProcessArgs};
 
 /// stiffness-estimator: the operator's endpoint stiffness K_h from 8 EMG channels.
@@ -42,33 +45,6 @@ struct Args {
     /// until the supervisor hands estimator/stiffness over (a hot-swap candidate).
     #[arg(long)]
     standby: bool,
-}
-
-use ipc_types::estimator_counters::{
-    ESTIMATES, GAPS, LAST_SEQ, LATE_COMMANDS, PUBLISH_FROM, PUBLISH_UNTIL, SAMPLES,
-    SOURCE_RESTARTS, STANDBY_ESTIMATES,
-};
-
-/// The seqs published on estimator/stiffness: `from <= seq <= until`.
-#[derive(Debug, Clone, Copy)]
-struct Window {
-    from: u64,
-    until: u64,
-}
-
-impl Window {
-    fn contains(&self, seq: u64) -> bool {
-        self.from <= seq && seq <= self.until
-    }
-
-    /// True if moving to `next` comes too late for an estimate already computed up to
-    /// `last`: a new start that has passed, or a new end already exceeded.
-    fn too_late(&self, next: &Window, last: Option<u64>) -> bool {
-        last.is_some_and(|last| {
-            (next.from != self.from && next.from <= last)
-                || (next.until != self.until && next.until < last)
-        })
-    }
 }
 
 fn main() -> std::process::ExitCode {
@@ -122,21 +98,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     let mut envelope = Envelope::new(envelope_config);
     let dt = 2.0 / envelope.config.rate_hz;
-    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
+    let mut counters = EstimatorCounters::default();
     // seq and origin_ns of the newest EMG sample processed.
     let mut last: Option<(u64, u64)> = None;
     let mut last_estimate: Option<u64> = None;
     let mut last_k_h: Option<nalgebra::Matrix6<f64>> = None;
     let mut window = if args.standby {
-        Window {
-            from: u64::MAX,
-            until: u64::MAX,
-        }
+        Window::NONE
     } else {
-        Window {
-            from: 0,
-            until: u64::MAX,
-        }
+        Window::ALL
     };
     let mut reported = process_state::STARTING;
     println!(
@@ -157,30 +127,23 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 until: c.publish_until,
             };
             if window.too_late(&next, last_estimate) {
-                counters[LATE_COMMANDS] += 1;
+                counters.late_commands += 1;
             }
             window = next;
         })?;
         let mut result = Ok(());
         emg.receive_all(|s| {
-            if let Some((prev, prev_origin)) = last {
-                if s.header.seq > prev {
-                    counters[GAPS] += s.header.seq - prev - 1;
-                } else if s.header.origin_ns > prev_origin {
-                    // A newer sample with a lower seq: the source started over.
-                    counters[SOURCE_RESTARTS] += 1;
-                } else {
-                    return; // already processed (history after a reconnect)
-                }
+            match handover::arrival(last, s.header.seq, s.header.origin_ns) {
+                Arrival::Next { gaps } => counters.gaps += gaps,
+                Arrival::SourceRestart => counters.source_restarts += 1,
+                Arrival::AlreadySeen => return,
             }
             last = Some((s.header.seq, s.header.origin_ns));
             let (_, p) = envelope.step(&s.raw);
-            counters[SAMPLES] += 1;
-            // The estimate ends on an odd EMG sample: every instance agrees on its seq.
-            if s.header.seq % 2 == 0 {
+            counters.samples += 1;
+            let Some(seq) = handover::estimate_seq(s.header.seq) else {
                 return;
-            }
-            let seq = s.header.seq / 2;
+            };
             let sigma = model.sigma(&SVector::from(p));
             let k_h = model.k_h(&sigma);
             let k_h_dot = last_k_h
@@ -198,21 +161,21 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             e.header.stamp_ns = monotonic_ns();
             e.header.origin_ns = s.header.origin_ns;
             let (port, count) = if window.contains(seq) {
-                (&estimates, ESTIMATES)
+                (&estimates, &mut counters.estimates)
             } else {
-                (&standby, STANDBY_ESTIMATES)
+                (&standby, &mut counters.standby_estimates)
             };
             port.set_next_seq(seq);
             if let Err(err) = port.send(e) {
                 result = Err(err);
             }
-            counters[count] += 1;
+            *count += 1;
             last_estimate = Some(seq);
         })?;
         result?;
-        counters[LAST_SEQ] = last_estimate.unwrap_or(0);
-        counters[PUBLISH_FROM] = window.from;
-        counters[PUBLISH_UNTIL] = window.until;
+        counters.last_seq = last_estimate.unwrap_or(0);
+        counters.publish_from = window.from;
+        counters.publish_until = window.until;
         // Before the first estimate: running unless started in standby.
         let active = last_estimate.map_or(window.from == 0, |s| window.contains(s));
         let state = if active {
@@ -226,15 +189,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             state != reported || before.from != window.from || before.until != window.until;
         reported = state;
         if changed {
-            heartbeat.send_now(state, counters[SAMPLES], counters)?;
+            heartbeat.send_now(state, counters.samples, counters)?;
         } else {
-            heartbeat.maybe_send(state, counters[SAMPLES], counters)?;
+            heartbeat.maybe_send(state, counters.samples, counters)?;
         }
         Ok(())
     })?;
     println!(
         "{}: stopped after {} samples, {} estimates, {} gaps",
-        ctx.name, counters[SAMPLES], counters[ESTIMATES], counters[GAPS]
+        ctx.name, counters.samples, counters.estimates, counters.gaps
     );
     Ok(())
 }

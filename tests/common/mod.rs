@@ -135,12 +135,14 @@ stop_last = true
 name = "min-effort-solver"
 binary = "{MIN_EFFORT}"
 priority = 60
+cpus = [1]
 restart = "on-failure"
 
 [[process]]
 name = "cms-cds-solver"
 binary = "{CMS_CDS}"
 priority = 60
+cpus = [1]
 restart = "on-failure"
 
 [[process]]
@@ -469,7 +471,8 @@ impl SimGraph {
         let sup = Supervisor::start(&graph, &prefix);
         let mut obs = Observer::new(&prefix);
         let commanding = obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
-            h.counters[ipc_types::robot_sim_counters::FRI_STATE] == ipc_types::fri_state::COMMAND
+            h.counters_as::<ipc_types::RobotSimCounters>().fri_state
+                == ipc_types::fri_state::COMMAND
         });
         let g = Self {
             prefix,

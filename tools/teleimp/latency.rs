@@ -27,7 +27,7 @@ use ipc_types::services::{
 };
 use ipc_types::{
     command_flags as cf, monotonic_ns, robot_trace_flags as tf, Heartbeat, JointTarget, LoopTrace,
-    RobotTrace,
+    RobotSimCounters, RobotTrace,
 };
 use serde::Serialize;
 use teleimp_runtime::{shutdown, Context};
@@ -322,15 +322,12 @@ pub fn summarize(w: &Window, baseline: Option<Stats>) -> Report {
             (v.late, v.missing, v.overruns, v.drops_to_monitor);
         r.robot = Some(v);
     } else {
-        use ipc_types::robot_sim_counters as rc;
         for (a, b) in w.sim_heartbeats.values() {
-            r.late += delta(a.counters[rc::LATE], b.counters[rc::LATE]);
-            r.missing += delta(a.counters[rc::MISSING], b.counters[rc::MISSING]);
-            r.overruns += delta(a.counters[rc::OVERRUNS], b.counters[rc::OVERRUNS]);
-            r.drops_to_monitor += delta(
-                a.counters[rc::DROPS_TO_MONITOR],
-                b.counters[rc::DROPS_TO_MONITOR],
-            );
+            let (a, b): (RobotSimCounters, RobotSimCounters) = (a.counters_as(), b.counters_as());
+            r.late += delta(a.late, b.late);
+            r.missing += delta(a.missing, b.missing);
+            r.overruns += delta(a.overruns, b.overruns);
+            r.drops_to_monitor += delta(a.drops_to_monitor, b.drops_to_monitor);
         }
     }
     if let Some(b) = baseline {

@@ -9,7 +9,6 @@ use clap::{Parser, Subcommand};
 mod calibrate;
 mod estimate;
 mod experiment;
-mod graph;
 mod latency;
 mod model;
 mod record;
@@ -17,6 +16,8 @@ mod replay;
 mod status;
 mod supervisor;
 mod swap;
+
+use teleimp_supervisor::graph;
 
 /// Run, watch and measure the teleimp process graph.
 ///

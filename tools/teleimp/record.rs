@@ -25,14 +25,14 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use ipc_types::schema::StructDesc;
 use ipc_types::services::{ServiceSpec, ALL};
-use ipc_types::{monotonic_ns, process_state, recorder_counters as rc, Sample, SampleVisitor};
+use ipc_types::{monotonic_ns, process_state, RecorderCounters, Sample, SampleVisitor};
 use teleimp_recording::schema::{ros2msg, schema_name};
 use teleimp_recording::{cdr, recover, RecordingWriter, Selection, WriterOptions};
 use teleimp_runtime::{
     iceoryx_config, shutdown, Context, HeartbeatSender, IceoryxError, Subscriber,
 };
 
-use crate::graph;
+use teleimp_supervisor::graph;
 
 type Error = Box<dyn std::error::Error>;
 
@@ -426,11 +426,7 @@ fn record(args: RecordArgs, prefix: &str) -> Result<(), Error> {
         .map_err(|_| "the writer thread panicked")??;
     let stats = writer.stats().to_vec();
     let files = writer.finish()?;
-    heartbeat.send_now(
-        process_state::STOPPING,
-        0,
-        [0; ipc_types::HEARTBEAT_COUNTERS],
-    )?;
+    heartbeat.send_now(process_state::STOPPING, 0, ipc_types::NoCounters)?;
     result?;
 
     dropped += DROPPED.load(Ordering::Relaxed);
@@ -583,7 +579,7 @@ fn drain_loop(
     let stop_at = args.seconds.map(|s| started + (s * 1e9) as u64);
     let mut last_discovery = started;
     let mut refused_services: HashSet<String> = HashSet::new();
-    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
+    let mut counters = RecorderCounters::default();
     let mut drains = 0u64;
     let mut gaps_reported = 0u64;
     teleimp_runtime::try_run_waitset(&waitset, Duration::from_millis(100), |_| {
@@ -593,7 +589,7 @@ fn drain_loop(
             t.received += t.tap.drain(i as u32, &mut batch)? as u64;
         }
         let n = batch.entries.len() as u64;
-        counters[rc::RECEIVED] += n;
+        counters.received += n;
         if n > 0 {
             match tx.try_send(ToWriter::Batch(batch)) {
                 Ok(()) => {}
@@ -635,13 +631,13 @@ fn drain_loop(
             );
             gaps_reported = gaps;
         }
-        counters[rc::WRITTEN] = progress.written.load(Ordering::Relaxed);
-        counters[rc::SEQ_GAPS] = gaps;
-        counters[rc::DROPPED] = DROPPED.load(Ordering::Relaxed);
-        counters[rc::SERVICES] = taps.len() as u64;
-        counters[rc::BYTES] = progress.bytes.load(Ordering::Relaxed);
-        counters[rc::FILES] = progress.files.load(Ordering::Relaxed);
-        counters[rc::FLUSHES] = progress.flushes.load(Ordering::Relaxed);
+        counters.written = progress.written.load(Ordering::Relaxed);
+        counters.seq_gaps = gaps;
+        counters.dropped = DROPPED.load(Ordering::Relaxed);
+        counters.services = taps.len() as u64;
+        counters.bytes = progress.bytes.load(Ordering::Relaxed);
+        counters.files = progress.files.load(Ordering::Relaxed);
+        counters.flushes = progress.flushes.load(Ordering::Relaxed);
         heartbeat.maybe_send(process_state::RUNNING, drains, counters)?;
         if stop_at.is_some_and(|t| now >= t) {
             shutdown::request();

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 
 use ipc_types::clock::sleep_until_ns;
 use ipc_types::services::{ServiceSpec, ALL, HEARTBEAT};
-use ipc_types::{monotonic_ns, process_state, replay_counters as rcnt, Sample, SampleVisitor};
+use ipc_types::{monotonic_ns, process_state, ReplayCounters, Sample, SampleVisitor};
 use teleimp_recording::{scan, Reader, Selection};
 use teleimp_runtime::{shutdown, Context, HeartbeatSender, IceoryxError, Publisher};
 
@@ -157,10 +157,10 @@ pub fn run(args: ReplayArgs, prefix: &str) -> Result<(), Error> {
         );
     }
 
-    let mut counters = [0u64; ipc_types::HEARTBEAT_COUNTERS];
+    let mut counters = ReplayCounters::default();
     let mut ticks = 0u64;
     'passes: loop {
-        counters[rcnt::PASSES] += 1;
+        counters.passes += 1;
         let start = monotonic_ns();
         for m in Reader::open_selected(&args.file, selection.clone())? {
             let m = m?;
@@ -182,7 +182,7 @@ pub fn run(args: ReplayArgs, prefix: &str) -> Result<(), Error> {
             }
             sink.send(m.bytes())?;
             ticks += 1;
-            counters[rcnt::PUBLISHED] += 1;
+            counters.published += 1;
         }
         if !args.repeat {
             break;
@@ -191,9 +191,7 @@ pub fn run(args: ReplayArgs, prefix: &str) -> Result<(), Error> {
     heartbeat.send_now(process_state::STOPPING, ticks, counters)?;
     println!(
         "{}: published {} messages in {} pass(es)",
-        args.name,
-        counters[rcnt::PUBLISHED],
-        counters[rcnt::PASSES]
+        args.name, counters.published, counters.passes
     );
     Ok(())
 }

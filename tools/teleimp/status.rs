@@ -5,10 +5,7 @@ use std::collections::HashMap;
 use std::time::Duration;
 
 use ipc_types::control::{command, health, text, ControlRequest, ProcessRecord};
-use ipc_types::{
-    acquisition_counters as ac, estimator_counters as ec, fri_bridge_counters as fb, monotonic_ns,
-    process_state, robot_sim_counters as rs, solver_counters as sc, Heartbeat,
-};
+use ipc_types::{monotonic_ns, process_state, Heartbeat};
 
 use crate::supervisor::{heartbeats_for, request, SHORT_REQUEST};
 
@@ -85,58 +82,10 @@ pub fn status(prefix: &str) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// The counters that say whether a process is healthy, by program (the heartbeat's name
-/// starts with the program's name unless a graph renamed the process).
+/// The heartbeat's counters by name, of the kind it says it carries.
 fn details(h: &Heartbeat) -> String {
-    let c = &h.counters;
-    let name = h.name();
-    if name.ends_with("-acquisition") {
-        let mut d = format!(
-            "samples {}, late {}, gaps {}",
-            c[ac::SAMPLES],
-            c[ac::LATE],
-            c[ac::GAPS]
-        );
-        for (what, i) in [("bad", ac::BAD), ("stale", ac::STALE), ("loops", ac::LOOPS)] {
-            if c[i] > 0 {
-                d.push_str(&format!(", {what} {}", c[i]));
-            }
-        }
-        d
-    } else if name.starts_with("stiffness-estimator") {
-        format!(
-            "samples {}, estimates {}, gaps {}",
-            c[ec::SAMPLES],
-            c[ec::ESTIMATES],
-            c[ec::GAPS]
-        )
-    } else if name.starts_with("robot-sim") {
-        format!(
-            "answers {}, late {}, missing {}, bad {}, overruns {}, drops to monitor {}",
-            c[rs::ANSWERS_OK],
-            c[rs::LATE],
-            c[rs::MISSING],
-            c[rs::BAD_ANSWERS],
-            c[rs::OVERRUNS],
-            c[rs::DROPS_TO_MONITOR]
-        )
-    } else if name.starts_with("fri-bridge") {
-        format!(
-            "answered {}, deadline misses {}, safety {}, bad {}, stale skipped {}",
-            c[fb::ANSWERED],
-            c[fb::DEADLINE_MISSES],
-            c[fb::SAFETY_INTERVENTIONS],
-            c[fb::BAD_DATAGRAMS],
-            c[fb::STALE_SKIPPED]
-        )
-    } else if name.ends_with("-solver") {
-        format!(
-            "steps {}, skipped {}, compute max {} us",
-            c[sc::STEPS],
-            c[sc::SKIPPED],
-            c[sc::COMPUTE_NS_MAX] / 1000
-        )
-    } else {
-        String::new()
-    }
+    h.named_counters()
+        .map(|(name, v)| format!("{} {v}", name.replace('_', " ")))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

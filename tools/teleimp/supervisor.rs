@@ -42,7 +42,8 @@ use teleimp_runtime::{
     Publisher, Server, Subscriber,
 };
 
-use crate::graph::{Graph, ProcessSpec, RestartPolicy};
+use teleimp_supervisor::graph::{Graph, GraphSettings, ProcessSpec};
+use teleimp_supervisor::policy;
 
 /// Heartbeat name of the supervisor.
 pub const SUPERVISOR_NAME: &str = "supervisor";
@@ -276,7 +277,7 @@ impl Sup {
         let origin = self.graph.origin.canonicalize();
         cmd.env(PREFIX_ENV, &self.prefix)
             .env(
-                crate::graph::GRAPH_ENV,
+                teleimp_supervisor::graph::GRAPH_ENV,
                 origin.as_ref().unwrap_or(&self.graph.origin),
             )
             .env(EPOCH_ENV, graph_epoch().to_string())
@@ -373,10 +374,12 @@ impl Sup {
         if self.cleanup_due || self.last_cleanup.elapsed() >= CLEANUP_PERIOD {
             self.cleanup()?;
         }
-        let mut counters = [0; ipc_types::HEARTBEAT_COUNTERS];
-        counters[0] = self.slots.iter().filter(|s| s.child.is_some()).count() as u64;
-        counters[1] = self.slots.len() as u64 - counters[0];
-        counters[2] = self.slots.iter().map(|s| s.restarts).sum();
+        let running = self.slots.iter().filter(|s| s.child.is_some()).count() as u64;
+        let counters = ipc_types::SupervisorCounters {
+            running,
+            not_running: self.slots.len() as u64 - running,
+            restarts: self.slots.iter().map(|s| s.restarts).sum(),
+        };
         self.heartbeat
             .maybe_send(process_state::RUNNING, self.ticks, counters)?;
         Ok(())
@@ -409,8 +412,10 @@ impl Sup {
     }
 
     fn check_stalls(&mut self, now: Instant) {
-        let limit = self.stall_limit();
-        let startup = Duration::from_secs_f64(self.graph.settings.startup_timeout_s);
+        let silence = policy::Silence {
+            stall_limit: self.stall_limit(),
+            startup_timeout: Duration::from_secs_f64(self.graph.settings.startup_timeout_s),
+        };
         for s in &mut self.slots {
             let Some(child) = &s.child else { continue };
             if s.health == health::STALLED || s.health == health::STOPPING {
@@ -420,14 +425,12 @@ impl Sup {
                 Some((_, at)) => now.duration_since(at),
                 None => now.duration_since(s.started),
             };
-            let allowed = if s.heartbeat.is_some() {
-                limit
-            } else {
-                startup
-            };
-            if silent <= allowed {
+            let r = restarts(&s.spec, &self.graph.settings);
+            let Some((allowed, action)) =
+                policy::stalled(&silence, silent, s.heartbeat.is_some(), &r)
+            else {
                 continue;
-            }
+            };
             let pid = child.id();
             s.health = health::STALLED;
             let what = format!(
@@ -437,19 +440,22 @@ impl Sup {
             );
             note(&s.log, &format!("{what}, pid {pid}"));
             s.last_error = what.clone();
-            if s.spec.restart != RestartPolicy::Never {
-                println!(
-                    "  {} (pid {pid}) {what}: replacing it (restart {})",
-                    s.spec.name,
-                    s.spec.restart.name()
-                );
-                s.kill_reason = Some(what);
-                // SAFETY: SIGKILL to our own unreaped child (it works on a stopped one too).
-                unsafe { libc::kill(pid as i32, libc::SIGKILL) };
-            } else {
-                println!("  {} (pid {pid}) {what} (restart never)", s.spec.name);
-                if s.spec.critical {
-                    self.stop_reason = Some(format!("critical process {} {what}", s.spec.name));
+            match action {
+                policy::OnStall::Replace => {
+                    println!(
+                        "  {} (pid {pid}) {what}: replacing it (restart {})",
+                        s.spec.name,
+                        s.spec.restart.name()
+                    );
+                    s.kill_reason = Some(what);
+                    // SAFETY: SIGKILL to our own unreaped child (it works on a stopped one).
+                    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                }
+                policy::OnStall::Report { stop_graph } => {
+                    println!("  {} (pid {pid}) {what} (restart never)", s.spec.name);
+                    if stop_graph {
+                        self.stop_reason = Some(format!("critical process {} {what}", s.spec.name));
+                    }
                 }
             }
         }
@@ -457,7 +463,6 @@ impl Sup {
 
     /// A child of slot `i` has exited: report it, then restart it by policy or give up.
     fn on_exit(&mut self, i: usize, status: ExitStatus) {
-        let stable_after = Duration::from_secs_f64(self.graph.settings.stable_after_s);
         let settings = self.graph.settings.clone();
         let stopping = self.stop_reason.is_some();
         let s = &mut self.slots[i];
@@ -492,40 +497,36 @@ impl Sup {
             s.health = health::DEAD;
             return;
         }
-        let restart = match s.spec.restart {
-            RestartPolicy::Never => false,
-            RestartPolicy::OnFailure => failed,
-            RestartPolicy::Always => true,
-        };
-        if ran >= stable_after {
-            s.streak = 0;
-        }
-        if restart && s.streak < s.spec.max_restarts {
-            let delay = settings
-                .backoff_initial_ms
-                .saturating_mul(1u64 << s.streak.min(20))
-                .min(settings.backoff_max_ms);
-            s.streak += 1;
-            s.restart_at = Some(Instant::now() + Duration::from_millis(delay));
-            s.health = health::BACKOFF;
-            println!(
-                "  {}: restart in {delay} ms (policy {}, {} of {} in a row)",
-                s.spec.name,
-                s.spec.restart.name(),
-                s.streak,
-                s.spec.max_restarts
-            );
-            return;
-        }
-        s.health = health::DEAD;
-        if restart {
-            println!(
-                "  {}: {} restarts in a row exhausted: not restarted",
-                s.spec.name, s.spec.max_restarts
-            );
-        }
-        if s.spec.critical {
-            self.stop_reason = Some(format!("critical process {} {how}", s.spec.name));
+        let ended = policy::Ended { failed, ran };
+        match policy::after_exit(&restarts(&s.spec, &settings), s.streak, ended) {
+            policy::AfterExit::Restart { delay, in_a_row } => {
+                s.streak = in_a_row;
+                s.restart_at = Some(Instant::now() + delay);
+                s.health = health::BACKOFF;
+                println!(
+                    "  {}: restart in {} ms (policy {}, {} of {} in a row)",
+                    s.spec.name,
+                    delay.as_millis(),
+                    s.spec.restart.name(),
+                    s.streak,
+                    s.spec.max_restarts
+                );
+            }
+            policy::AfterExit::GiveUp {
+                exhausted,
+                stop_graph,
+            } => {
+                s.health = health::DEAD;
+                if exhausted {
+                    println!(
+                        "  {}: {} restarts in a row exhausted: not restarted",
+                        s.spec.name, s.spec.max_restarts
+                    );
+                }
+                if stop_graph {
+                    self.stop_reason = Some(format!("critical process {} {how}", s.spec.name));
+                }
+            }
         }
     }
 
@@ -874,11 +875,8 @@ fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
         .unwrap_or_else(|| "SIGINT/SIGTERM".into());
     sup.stop_reason = Some(why.clone());
     println!("teleimp up: stopping the graph ({why})");
-    sup.heartbeat.send_now(
-        process_state::STOPPING,
-        sup.ticks,
-        [0; ipc_types::HEARTBEAT_COUNTERS],
-    )?;
+    sup.heartbeat
+        .send_now(process_state::STOPPING, sup.ticks, ipc_types::NoCounters)?;
     sup.stop_all();
     if why.starts_with("critical") {
         return Err(format!("the graph was stopped: {why}").into());
@@ -886,57 +884,107 @@ fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
     Ok(())
 }
 
-/// Starts the processes in order, each after the previous one's first heartbeat.
+/// Starts the processes, each as soon as those its `after` names have sent their first
+/// heartbeat (in graph order among those ready), and returns when every one has sent its
+/// own; a process that ends or stays silent for `startup_timeout_s` before that stops the
+/// start-up.
 fn start_all(sup: &mut Sup, ports: &Ports) -> Result<(), Error> {
     let startup = Duration::from_secs_f64(sup.graph.settings.startup_timeout_s);
     let ws = sup.ctx.waitset()?;
     let _guards = attach_common(&ws, ports)?;
-    for i in 0..sup.slots.len() {
-        sup.start_slot(i)?;
-        let name = sup.slots[i].spec.name.clone();
-        let up = sup.wait_for(ports, &ws, startup, |sup| {
-            if let Some(r) = sup.stop_reason.take() {
-                return Err(r.into());
-            }
-            let s = &sup.slots[i];
-            if s.child.is_none() || s.health == health::BACKOFF || s.health == health::DEAD {
-                return Err(format!(
-                    "{name} {} before its first heartbeat; its log {}:\n    {}",
-                    s.last_exit,
-                    s.log.display(),
-                    log_tail(&s.log, 8)
-                )
-                .into());
-            }
-            Ok(s.heartbeat.is_some())
-        })?;
-        let s = &sup.slots[i];
-        if !up {
+    let n = sup.slots.len();
+    let after = sup
+        .slots
+        .iter()
+        .map(|s| s.spec.after.iter().map(|d| sup.slot_index(d)).collect())
+        .collect::<Result<Vec<Vec<usize>>, Error>>()?;
+    let (mut started, mut up) = (vec![false; n], vec![false; n]);
+    while up.iter().any(|u| !u) {
+        for i in policy::ready_to_start(&after, &started, &up) {
+            sup.start_slot(i)?;
+            started[i] = true;
+        }
+        let pending: Vec<usize> = (0..n).filter(|&i| started[i] && !up[i]).collect();
+        // Until one of the pending processes is up or fails, or the first one's start-up
+        // timeout.
+        let deadline = pending
+            .iter()
+            .map(|&i| sup.slots[i].started + startup)
+            .min()
+            .expect("a started process is pending while any is not up");
+        let some_up = sup.wait_for(
+            ports,
+            &ws,
+            deadline.saturating_duration_since(Instant::now()),
+            |sup| {
+                if let Some(r) = sup.stop_reason.take() {
+                    return Err(r.into());
+                }
+                for &i in &pending {
+                    let s = &sup.slots[i];
+                    if s.child.is_none() || s.health == health::BACKOFF || s.health == health::DEAD
+                    {
+                        return Err(format!(
+                            "{} {} before its first heartbeat; its log {}:\n    {}",
+                            s.spec.name,
+                            s.last_exit,
+                            s.log.display(),
+                            log_tail(&s.log, 8)
+                        )
+                        .into());
+                    }
+                }
+                Ok(pending.iter().any(|&i| sup.slots[i].heartbeat.is_some()))
+            },
+        )?;
+        if !some_up {
             if shutdown::requested() {
                 return Err("interrupted during start-up".into());
             }
+            let late = pending
+                .iter()
+                .map(|&i| &sup.slots[i])
+                .find(|s| s.started.elapsed() >= startup)
+                .unwrap_or(&sup.slots[pending[0]]);
             return Err(format!(
-                "{name} sent no heartbeat within {:.1} s; its log {}:\n    {}",
+                "{} sent no heartbeat within {:.1} s; its log {}:\n    {}",
+                late.spec.name,
                 startup.as_secs_f64(),
-                s.log.display(),
-                log_tail(&s.log, 8)
+                late.log.display(),
+                log_tail(&late.log, 8)
             )
             .into());
         }
-        let (hb, _) = s.heartbeat.expect("waited for it");
-        println!(
-            "  {:<20} pid {:<8} {:<9} first heartbeat after {:>4} ms  log {}",
-            name,
-            s.pid(),
-            process_state::name(hb.state),
-            s.started.elapsed().as_millis(),
-            s.log.display()
-        );
-        if let Some(note) = scheduling_note(s.pid(), &s.spec) {
-            println!("  {:<20} {note}", "");
+        for &i in &pending {
+            let s = &sup.slots[i];
+            let Some((hb, _)) = s.heartbeat else { continue };
+            up[i] = true;
+            println!(
+                "  {:<20} pid {:<8} {:<9} first heartbeat after {:>4} ms  log {}",
+                s.spec.name,
+                s.pid(),
+                process_state::name(hb.state),
+                s.started.elapsed().as_millis(),
+                s.log.display()
+            );
+            if let Some(note) = scheduling_note(s.pid(), &s.spec) {
+                println!("  {:<20} {note}", "");
+            }
         }
     }
     Ok(())
+}
+
+/// The restart limits of `spec` in a graph with `settings`, for [`policy`].
+fn restarts(spec: &ProcessSpec, settings: &GraphSettings) -> policy::Restarts {
+    policy::Restarts {
+        policy: spec.restart,
+        max_in_a_row: spec.max_restarts,
+        backoff_initial: Duration::from_millis(settings.backoff_initial_ms),
+        backoff_max: Duration::from_millis(settings.backoff_max_ms),
+        stable_after: Duration::from_secs_f64(settings.stable_after_s),
+        critical: spec.critical,
+    }
 }
 
 /// What became of a process's SCHED_FIFO priority, once, where one was asked for: applied,

@@ -23,6 +23,7 @@ use iceoryx2::prelude::{ipc, WaitSet};
 use ipc_types::control::{health, text, ControlRequest, ControlResponse};
 use ipc_types::services::{STIFFNESS, STIFFNESS_STANDBY};
 use ipc_types::{process_state, EstimatorCommand, StiffnessEstimate};
+use teleimp_runtime::handover::Window;
 use teleimp_runtime::Subscriber;
 
 use crate::supervisor::{attach_common, describe, log_tail, reply, Error, Ports, Sup};
@@ -366,15 +367,15 @@ impl Attempt<'_> {
         let (old, new) = (*old_instance, *new);
         streams.drain(new)?;
         let boundary = streams.newest_main().max(streams.newest_side) + HANDOVER_MARGIN;
-        let command = |instance, publish_from, publish_until| EstimatorCommand {
+        let command = |instance, w: Window| EstimatorCommand {
             instance,
-            publish_from,
-            publish_until,
+            publish_from: w.from,
+            publish_until: w.until,
             ..Default::default()
         };
-        sup.estimator_control.send(command(old, 0, boundary))?;
-        sup.estimator_control
-            .send(command(new, boundary + 1, u64::MAX))?;
+        let (old_window, new_window) = Window::handover(boundary);
+        sup.estimator_control.send(command(old, old_window))?;
+        sup.estimator_control.send(command(new, new_window))?;
         tl.at(&format!(
             "handover: instance {old} publishes up to seq {boundary}, instance {new} from {}",
             boundary + 1
@@ -401,9 +402,8 @@ impl Attempt<'_> {
         };
         if let Some(f) = failed {
             // Back to the old instance: a gap is possible, a repeat is not.
-            sup.estimator_control.send(command(old, 0, u64::MAX))?;
-            sup.estimator_control
-                .send(command(new, u64::MAX, u64::MAX))?;
+            sup.estimator_control.send(command(old, Window::ALL))?;
+            sup.estimator_control.send(command(new, Window::NONE))?;
             return Err(f.into());
         }
         let taken = taken.expect("checked above");

@@ -10,7 +10,7 @@
 //!
 //! Resampling: a stream at `rate_hz` takes the values at t_k = t_first + k / rate_hz by
 //! linear interpolation between the two rows around t_k ([`Table::locate`], [`Table::lerp`];
-//! the mocap process interpolates the wrist orientation by slerp instead). Where the file
+//! [`mocap::frame_at`] interpolates the wrist orientation by slerp instead). Where the file
 //! has the stream's rate and its times lie on the grid, the rows come out unchanged. An
 //! interval between rows longer than 1.5 times the file's median interval is a gap (rows
 //! missing in the file); samples taken across it are flagged.
@@ -20,6 +20,7 @@
 //!
 //! Not for live acquisition, clocks or IPC (the acquisition processes do that).
 
+pub mod mocap;
 pub mod recorded;
 
 use std::io::BufRead;

@@ -19,6 +19,24 @@ fn two_link(extra: &str, tip_joint: &str) -> String {
 }
 
 #[test]
+fn shipped_urdf_has_the_joint_limits_the_robot_enforces() {
+    // teleimp_fri::limits is what robot-sim enforces and fri-bridge keeps commands inside;
+    // the model the solvers plan with must agree with it joint by joint.
+    let m = LwrModel::from_urdf_str(LWR_URDF, None).unwrap();
+    for (i, j) in m.joints.iter().enumerate() {
+        let p = teleimp_fri::limits::POSITION[i];
+        assert!(
+            (j.lower + p).abs() < 1e-9 && (j.upper - p).abs() < 1e-9,
+            "joint {i}"
+        );
+        assert!(
+            (j.velocity - teleimp_fri::limits::VELOCITY[i]).abs() < 1e-9,
+            "joint {i}"
+        );
+    }
+}
+
+#[test]
 fn shipped_urdf_has_the_lwr_numbers() {
     let m = LwrModel::from_urdf_str(LWR_URDF, None).unwrap();
     assert_eq!(m.frames[m.tip].name, "lwr_flange_link");

@@ -2,7 +2,7 @@
 //! process-specific counters. The supervisor and `teleimp status` read these.
 
 use ipc_types::services::HEARTBEAT;
-use ipc_types::{monotonic_ns, process_state, Heartbeat};
+use ipc_types::{monotonic_ns, process_state, Heartbeat, HeartbeatCounters};
 
 use crate::{Context, IceoryxError, Publisher};
 
@@ -38,11 +38,11 @@ impl HeartbeatSender {
 
     /// Sends a heartbeat if a period has passed since the last one (or none was sent yet).
     /// `ticks` counts the main loop's iterations; the rate is derived from it.
-    pub fn maybe_send(
+    pub fn maybe_send<C: HeartbeatCounters>(
         &mut self,
         state: u64,
         ticks: u64,
-        counters: [u64; ipc_types::HEARTBEAT_COUNTERS],
+        counters: C,
     ) -> Result<bool, IceoryxError> {
         let now = monotonic_ns();
         if self.last_ns != 0 && now.saturating_sub(self.last_ns) < PERIOD_NS {
@@ -53,21 +53,21 @@ impl HeartbeatSender {
     }
 
     /// Sends a heartbeat now (for state changes such as stopping).
-    pub fn send_now(
+    pub fn send_now<C: HeartbeatCounters>(
         &mut self,
         state: u64,
         ticks: u64,
-        counters: [u64; ipc_types::HEARTBEAT_COUNTERS],
+        counters: C,
     ) -> Result<(), IceoryxError> {
         self.send_at(monotonic_ns(), state, ticks, counters)
     }
 
-    fn send_at(
+    fn send_at<C: HeartbeatCounters>(
         &mut self,
         now: u64,
         state: u64,
         ticks: u64,
-        counters: [u64; ipc_types::HEARTBEAT_COUNTERS],
+        counters: C,
     ) -> Result<(), IceoryxError> {
         let rate_hz = if self.last_ns == 0 {
             0.0
@@ -81,7 +81,8 @@ impl HeartbeatSender {
         hb.uptime_ns = now - self.started_ns;
         hb.ticks = ticks;
         hb.rate_hz = rate_hz;
-        hb.counters = counters;
+        hb.counters = counters.to_array();
+        hb.kind = C::KIND;
         self.publisher.send(hb)?;
         self.last_ns = now;
         self.last_ticks = ticks;

@@ -9,18 +9,23 @@
 //! - [`HeartbeatSender`]: the 10 Hz heartbeat every process sends;
 //! - [`Server`] and [`Client`]: typed request-response with wake-ups (the CLI's control
 //!   channel to the supervisor);
-//! - [`config::load`]: TOML loading that names the file, the key and the reason;
+//! - [`config`]: TOML loading and validation that names the file, the key and the reason
+//!   (re-exported from `teleimp-config`);
 //! - [`realtime`]: optional SCHED_FIFO / affinity / mlockall, applied when permitted;
 //! - [`ProcessArgs`]: the command-line flags every process shares;
-//! - [`clock::SampleClock`]: the absolute-time sample clock of the acquisition processes.
+//! - [`clock::SampleClock`]: the absolute-time sample clock of the acquisition processes;
+//! - [`handover`]: the hot-swap handover window of a stream between two instances.
 //!
 //! It is not for algorithms (those live in the pure crates) nor for the layout of the
 //! samples (that is `ipc-types`).
 
 pub mod clock;
-pub mod config;
+/// Configuration loading and validation (the `teleimp-config` crate).
+pub use teleimp_config as config;
+pub mod handover;
 mod heartbeat;
 mod ipc;
+pub mod node;
 pub mod realtime;
 mod request;
 pub mod shutdown;

@@ -12,10 +12,8 @@
 //! what puts the peg over the hole. The depths come from the scenario.
 //!
 //! The elbow follows from a two-link arm (upper arm, forearm) between the fixed shoulder
-//! and the wrist, the elbow pointing down. A marker not seen in a frame has its valid bit
-//! cleared and its values set to zero.
+//! and the wrist, the elbow pointing down. A marker not seen in a frame is `None`.
 
-use ipc_types::{mocap_valid, MocapFrame};
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 
 use crate::operator::Rng;
@@ -143,8 +141,8 @@ impl MocapGenerator {
         (wrist, shoulder + u * a + n * r, shoulder)
     }
 
-    /// The frame at script time t (header left zero for the publisher).
-    pub fn frame(&mut self, t: f64) -> MocapFrame {
+    /// The frame at script time t.
+    pub fn frame(&mut self, t: f64) -> ArmFrame {
         let (wrist, elbow, shoulder) = self.markers(t);
         let mut seen = [true; 3];
         for (m, s) in self.dropout.iter_mut().zip(&mut seen) {
@@ -162,27 +160,29 @@ impl MocapGenerator {
         let on = self.config.orientation_noise;
         let tremor = Vector3::from_fn(|_, _| on * self.rng.gaussian());
         let r = Rotation3::new(tremor) * self.wrist_rotation.to_rotation_matrix();
-        let mut f = MocapFrame::default();
-        if seen[0] {
-            for i in 0..3 {
-                for j in 0..3 {
-                    f.wrist_pose[i * 4 + j] = r[(i, j)];
-                }
-                f.wrist_pose[i * 4 + 3] = wrist[i];
+        let mut wrist_pose = [0.0; 16];
+        for i in 0..3 {
+            for j in 0..3 {
+                wrist_pose[i * 4 + j] = r[(i, j)];
             }
-            f.wrist_pose[15] = 1.0;
-            f.valid_mask |= mocap_valid::WRIST;
+            wrist_pose[i * 4 + 3] = wrist[i];
         }
-        if seen[1] {
-            f.elbow = elbow.into();
-            f.valid_mask |= mocap_valid::ELBOW;
+        wrist_pose[15] = 1.0;
+        ArmFrame {
+            wrist_pose: seen[0].then_some(wrist_pose),
+            elbow: seen[1].then_some(elbow.into()),
+            shoulder: seen[2].then_some(shoulder.into()),
         }
-        if seen[2] {
-            f.shoulder = shoulder.into();
-            f.valid_mask |= mocap_valid::SHOULDER;
-        }
-        f
     }
+}
+
+/// What motion capture saw of the arm in one frame: `None` for a marker not seen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmFrame {
+    /// Homogeneous 4x4 wrist pose, row-major, mocap frame.
+    pub wrist_pose: Option<[f64; 16]>,
+    pub elbow: Option<[f64; 3]>,
+    pub shoulder: Option<[f64; 3]>,
 }
 
 #[cfg(test)]
@@ -233,24 +233,20 @@ mod tests {
             let t = k as f64 / MocapGenerator::RATE_HZ;
             let f = g.frame(t);
             assert_eq!(f, g2.frame(t), "reproducible");
-            for (b, d) in [
-                mocap_valid::WRIST,
-                mocap_valid::ELBOW,
-                mocap_valid::SHOULDER,
-            ]
-            .iter()
-            .zip(&mut dropped)
-            {
-                if f.valid_mask & b == 0 {
+            let seen = [
+                f.wrist_pose.is_some(),
+                f.elbow.is_some(),
+                f.shoulder.is_some(),
+            ];
+            for (seen, d) in seen.iter().zip(&mut dropped) {
+                if !seen {
                     *d += 1;
                 }
             }
-            if f.valid_mask & mocap_valid::WRIST != 0 {
-                let p = Vector3::new(f.wrist_pose[3], f.wrist_pose[7], f.wrist_pose[11]);
+            if let Some(w) = f.wrist_pose {
+                let p = Vector3::new(w[3], w[7], w[11]);
                 assert!((p - g.markers(t).0).norm() < 10.0 * c.position_noise);
                 n += 1;
-            } else {
-                assert!(f.wrist_pose.iter().all(|&v| v == 0.0));
             }
         }
         // About p * mean length = 0.003 * 10.5 = 3 % of frames per marker.

@@ -42,7 +42,7 @@ impl Default for KrlDefaults {
 }
 
 /// Ranges a command must respect beyond the model's joint limits (shared with the bridge).
-use ipc_types::limits as ranges;
+use teleimp_fri::limits as ranges;
 
 /// What a datagram did.
 #[derive(Debug, Clone, PartialEq)]

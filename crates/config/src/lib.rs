@@ -1,6 +1,13 @@
-//! TOML configuration loading. Every config struct of teleimp uses
-//! `#[serde(deny_unknown_fields)]`; this module turns any refusal into one message that
-//! names the file, the line, the key and the reason, before anything starts.
+//! TOML configuration of teleimp: loading and checking, with one error type.
+//!
+//! Every configuration struct uses `#[serde(deny_unknown_fields)]` and implements
+//! [`Validate`] for what its types cannot say (ranges, matrices that must be positive
+//! definite). [`load_validated`] reads a file, or takes the built-in defaults, and runs the
+//! same validation on both; any refusal becomes one [`ConfigError`] that names the file, the
+//! line, the key and the reason, before anything starts.
+//!
+//! Not for where files live or which process reads which: the processes and the CLI decide.
+//! Depends on serde and toml only, so the pure crates can validate their own parameters.
 
 use serde::de::DeserializeOwned;
 use std::fmt;
@@ -105,6 +112,60 @@ pub fn invalid(origin: &Path, key: impl Into<String>, reason: impl Into<String>)
     }
 }
 
+/// What a value is refused for: the dotted key below the value's own table and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Invalid {
+    pub key: String,
+    pub reason: String,
+}
+
+impl Invalid {
+    pub fn new(key: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// The same refusal for the table `parent` this value sits in (`switch` + `f_0` ->
+    /// `switch.f_0`).
+    pub fn within(self, parent: &str) -> Self {
+        let key = if self.key.is_empty() {
+            parent.to_string()
+        } else {
+            format!("{parent}.{}", self.key)
+        };
+        Self { key, ..self }
+    }
+
+    /// The refusal as a [`ConfigError`] of the file (or built-in defaults) `origin`.
+    pub fn at(self, origin: &Path) -> ConfigError {
+        invalid(origin, self.key, self.reason)
+    }
+}
+
+/// A configuration that checks its own values beyond their types.
+pub trait Validate {
+    fn validate(&self) -> Result<(), Invalid>;
+}
+
+/// Loads and validates `path`, or without one the built-in defaults (`T::default()`),
+/// which pass the same validation (named `<built-in defaults of NAME>` in the error).
+pub fn load_validated<T>(path: Option<&Path>, name: &str) -> Result<T, ConfigError>
+where
+    T: DeserializeOwned + Default + Validate,
+{
+    let (value, origin) = match path {
+        Some(p) => (load::<T>(p)?, p.to_path_buf()),
+        None => (
+            T::default(),
+            PathBuf::from(format!("<built-in defaults of {name}>")),
+        ),
+    };
+    value.validate().map_err(|e| e.at(&origin))?;
+    Ok(value)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -187,5 +248,54 @@ mod tests {
     fn syntax_error_has_a_line() {
         let e = parse::<Outer>("name = 'a'\n[[item]\n", Path::new("g.toml")).unwrap_err();
         assert_eq!(e.line, Some(2), "{e}");
+    }
+
+    #[derive(Debug, Deserialize, PartialEq)]
+    #[serde(deny_unknown_fields, default)]
+    struct Ranged {
+        rate: f64,
+    }
+
+    impl Default for Ranged {
+        fn default() -> Self {
+            Self { rate: -1.0 }
+        }
+    }
+
+    impl Validate for Ranged {
+        fn validate(&self) -> Result<(), Invalid> {
+            if self.rate > 0.0 {
+                Ok(())
+            } else {
+                Err(Invalid::new("rate", "must be positive"))
+            }
+        }
+    }
+
+    #[test]
+    fn load_validated_checks_files_and_defaults_alike() {
+        let dir = std::env::temp_dir().join(format!("teleimp-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.toml");
+        std::fs::write(&good, "rate = 2.0\n").unwrap();
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, "rate = -2.0\n").unwrap();
+        assert_eq!(
+            load_validated::<Ranged>(Some(&good), "x").unwrap(),
+            Ranged { rate: 2.0 }
+        );
+        let e = load_validated::<Ranged>(Some(&bad), "x").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("{}: key 'rate': must be positive", bad.display())
+        );
+        // The built-in defaults are refused the same way: no value escapes validation.
+        let e = load_validated::<Ranged>(None, "x").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "<built-in defaults of x>: key 'rate': must be positive"
+        );
+        assert_eq!(Invalid::new("f_0", "r").within("switch").key, "switch.f_0");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,6 +1,7 @@
-//! Joint limits of the KUKA LWR 4+ (ROBOT.md). Part of the contract between processes: the
-//! robot (robot-sim) stops on a command outside them, so the bridge keeps every command inside.
-//! The robot model (URDF) carries the same numbers for the algorithms.
+//! Limits of the KUKA LWR 4+ (ROBOT.md) and the ranges its FRI commands accept: the one
+//! source of these numbers. The robot (robot-sim) stops on a command outside them, so the
+//! remote keeps every command inside. The robot model's URDF carries the same joint limits
+//! for the algorithms (checked by teleimp-robot-model's tests).
 
 const DEG: f64 = core::f64::consts::PI / 180.0;
 

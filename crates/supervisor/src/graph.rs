@@ -4,10 +4,12 @@
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
-use teleimp_runtime::config::{self, ConfigError};
+use teleimp_config::{self as config, ConfigError};
+
+pub use crate::policy::RestartPolicy;
 
 /// The graph `teleimp up` runs without an argument.
-pub const DEFAULT_GRAPH: &str = include_str!("../../configs/graphs/sim.toml");
+pub const DEFAULT_GRAPH: &str = include_str!("../../../configs/graphs/sim.toml");
 pub const DEFAULT_GRAPH_NAME: &str = "<embedded configs/graphs/sim.toml>";
 /// Environment variable that tells every process of a graph which graph file it belongs
 /// to (an absolute path, or [`DEFAULT_GRAPH_NAME`]); the recorder stores that file.
@@ -120,28 +122,6 @@ impl ProcessSpec {
 
 fn default_max_restarts() -> u32 {
     5
-}
-
-/// When a process that ended (or stalled) is started again.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum RestartPolicy {
-    #[default]
-    Never,
-    /// After a non-zero exit, a signal, or a stall.
-    OnFailure,
-    /// Also after a clean exit.
-    Always,
-}
-
-impl RestartPolicy {
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::Never => "never",
-            Self::OnFailure => "on-failure",
-            Self::Always => "always",
-        }
-    }
 }
 
 /// A checked graph, ready to start.
@@ -315,8 +295,10 @@ pub fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, String> {
     };
     if binary.contains('/') {
         let p = dir.join(binary);
+        // Absolute: the processes run in the graph's directory, so a path relative to the
+        // current directory would no longer name the program there.
         return if is_executable(&p) {
-            Ok(p)
+            Ok(std::path::absolute(&p).unwrap_or(p))
         } else {
             Err(format!("'{}' is not an executable file", p.display()))
         };
@@ -408,6 +390,9 @@ mod tests {
     fn paths_resolve_relative_to_the_graph() {
         let g = parse("[[process]]\nname='a'\nbinary='/bin/true'\n").unwrap();
         assert_eq!(g.processes[0].1, PathBuf::from("/bin/true"));
+        // A path relative to the graph's directory (here ".") becomes absolute.
+        let g = parse("[[process]]\nname='a'\nbinary='../../../../../../bin/true'\n").unwrap();
+        assert!(g.processes[0].1.is_absolute(), "{:?}", g.processes[0].1);
         assert_eq!(g.settings.stop_timeout_s, 3.0);
         assert_eq!(g.processes[0].0.restart, RestartPolicy::Never);
     }

@@ -1,0 +1,650 @@
+//! The FRI remote's decisions, one robot tick at a time: what fri-bridge answers a
+//! measurement with.
+//!
+//! - [`Config`]: the remote's settings (configs/fri-bridge/default.toml), validated with the
+//!   built-in defaults alike;
+//! - [`select_targets`]: which solver targets answer a measurement, and which solvers missed;
+//! - [`Remote::tick`]: the soft switch's force (eq. 16-17), the blend of q_e and q_c or one
+//!   solver alone or the held command, K_c clamped to the robot's range, the Cartesian
+//!   baseline with its joint-velocity filter and held set-point, the mirror in monitor mode
+//!   and the robot's safety layer ([`check_command`]);
+//! - [`robot_state`]: the measurement in teleimp's conventions, as robot/state publishes it.
+//!
+//! Not for sockets, iceoryx2 or timing: processes/fri-bridge receives, waits, sends and
+//! publishes; everything here is a function of its inputs and the remote's own state, and is
+//! tested without either.
+
+use std::net::SocketAddr;
+
+use ipc_types::{command_flags as cf, JointCommand, JointTarget, RobotState};
+use nalgebra::{Isometry3, Matrix6, Vector3};
+use serde::Deserialize;
+use teleimp_config::{Invalid, Validate};
+use teleimp_control::baseline::cartesian_stiffness_torque;
+use teleimp_control::stiffness::spd_6x6;
+use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
+use teleimp_control::V7;
+use teleimp_dsp::Biquad;
+use teleimp_fri::limits;
+use teleimp_fri::robot::required_flags;
+use teleimp_fri::{flags, Command, ControlMode, Header, Measurement, State};
+use teleimp_robot_model::{LwrData, LwrModel, PayloadConfig};
+
+/// The FRI port the remote listens on unless configured otherwise (robot-sim's default
+/// `--remote`).
+pub const DEFAULT_BIND: &str = "127.0.0.1:49938";
+
+/// What commands the robot in command mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Controller {
+    /// The solvers' targets, blended by the soft switch (cms-cds-solver may run its
+    /// cms-only variant), with K_c = k_cms K_s as joint stiffness.
+    CmsCds,
+    /// The original Tele-Impedance baseline: joint impedance with zero joint stiffness and
+    /// the additional torque J^T K_h e_x - J^T D_c xd (needs joint-impedance mode).
+    Cartesian,
+}
+
+/// The robot's control mode, as the remote asks for it over the KRL exchange block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    Position,
+    JointImpedance,
+    CartesianImpedance,
+}
+
+impl Mode {
+    pub fn fri(self) -> ControlMode {
+        match self {
+            Mode::Position => ControlMode::Position,
+            Mode::JointImpedance => ControlMode::JntImp,
+            Mode::CartesianImpedance => ControlMode::CartImp,
+        }
+    }
+}
+
+/// Which solver targets answer a measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Targets {
+    /// Those computed from the previous measurement: the answer goes out at once, the
+    /// solvers have the whole period, and the targets come one cycle (1 ms) late.
+    PreviousTick,
+    /// Those computed from this very measurement, waited for within `deadline_budget_us`.
+    ThisTick,
+}
+
+/// Where the soft switch takes the interaction force from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ForceSource {
+    /// The robot's estimated external force (estExtTcpFT).
+    Fri,
+    /// sensors/ft while an F/T process publishes, else the robot's.
+    Ft,
+}
+
+/// fri-bridge's configuration (configs/fri-bridge/default.toml).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub bind: SocketAddr,
+    pub targets: Targets,
+    /// `this-tick` only: how long to wait for this tick's solver targets, us.
+    pub deadline_budget_us: u64,
+    /// Commands are kept this far inside the position limits, rad.
+    pub position_margin_rad: f64,
+    pub control_mode: Mode,
+    /// Joint impedance: stiffness (Nm/rad) and damping ratios sent with every command.
+    pub joint_stiffness: [f64; 7],
+    pub joint_damping: [f64; 7],
+    /// Cartesian impedance: stiffness (N/m x3, Nm/rad x3) and damping ratios.
+    pub cart_stiffness: [f64; 6],
+    pub cart_damping: [f64; 6],
+    /// The soft switch between the solvers (eq. 16-17).
+    pub switch: SwitchConfig,
+    pub controller: Controller,
+    pub cartesian: CartesianConfig,
+}
+
+/// The `[cartesian]` table: the original Tele-Impedance baseline.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CartesianConfig {
+    /// K_h while no estimator publishes: 6x6 rows, symmetric positive definite.
+    pub default_k_h: [[f64; 6]; 6],
+    /// Damping ratio of the Cartesian damping.
+    pub damping_ratio: f64,
+    /// What is on the flange (as robot-sim's).
+    pub payload: PayloadConfig,
+}
+
+/// The `[switch]` table: the soft switch of eq. 16-17.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SwitchConfig {
+    /// Below f_0 the command is q_e exactly, above f_0 + f_c it is q_c exactly, N.
+    pub f_0: f64,
+    pub f_c: f64,
+    /// Hysteresis of xi, as a fraction of its range.
+    pub hysteresis: f64,
+    /// Low-pass cutoff on the force, Hz.
+    pub cutoff_hz: f64,
+    pub force_source: ForceSource,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            bind: DEFAULT_BIND.parse().expect("a socket address"),
+            targets: Targets::PreviousTick,
+            deadline_budget_us: 400,
+            position_margin_rad: 0.01,
+            control_mode: Mode::Position,
+            joint_stiffness: [1000.0; 7],
+            joint_damping: [0.7; 7],
+            cart_stiffness: [2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0],
+            cart_damping: [0.7; 6],
+            switch: SwitchConfig::default(),
+            controller: Controller::CmsCds,
+            cartesian: CartesianConfig::default(),
+        }
+    }
+}
+
+impl Default for CartesianConfig {
+    fn default() -> Self {
+        Self {
+            default_k_h: core::array::from_fn(|r| {
+                core::array::from_fn(|c| match (r == c, r < 3) {
+                    (false, _) => 0.0,
+                    (true, true) => 800.0,
+                    (true, false) => 20.0,
+                })
+            }),
+            damping_ratio: 0.7,
+            payload: PayloadConfig::default(),
+        }
+    }
+}
+
+impl Default for SwitchConfig {
+    fn default() -> Self {
+        let d = SwitchParams::default();
+        Self {
+            f_0: d.f_0,
+            f_c: d.f_c,
+            hysteresis: d.hysteresis,
+            cutoff_hz: d.cutoff_hz,
+            force_source: ForceSource::Fri,
+        }
+    }
+}
+
+impl Validate for Config {
+    fn validate(&self) -> Result<(), Invalid> {
+        if self.deadline_budget_us > 900 {
+            return Err(Invalid::new(
+                "deadline_budget_us",
+                "must leave time to answer within the 1 ms cycle (at most 900)",
+            ));
+        }
+        if !(0.0..0.5).contains(&self.position_margin_rad) {
+            return Err(Invalid::new(
+                "position_margin_rad",
+                "must be within 0..0.5 rad",
+            ));
+        }
+        if let Some(i) =
+            (0..7).find(|&i| !(0.0..=limits::JOINT_STIFFNESS).contains(&self.joint_stiffness[i]))
+        {
+            return Err(Invalid::new(
+                format!("joint_stiffness[{i}]"),
+                format!("must be within 0..={} Nm/rad", limits::JOINT_STIFFNESS),
+            ));
+        }
+        if let Some(i) = (0..6).find(|&i| {
+            let max = if i < 3 {
+                limits::CART_STIFFNESS_LIN
+            } else {
+                limits::CART_STIFFNESS_ROT
+            };
+            !(0.0..=max).contains(&self.cart_stiffness[i])
+        }) {
+            return Err(Invalid::new(
+                format!("cart_stiffness[{i}]"),
+                "out of the robot's range",
+            ));
+        }
+        let damping_ok = |v: &f64| (0.0..=limits::DAMPING).contains(v);
+        if !self.joint_damping.iter().all(damping_ok) {
+            return Err(Invalid::new("joint_damping", "ratios must be within 0..=1"));
+        }
+        if !self.cart_damping.iter().all(damping_ok) {
+            return Err(Invalid::new("cart_damping", "ratios must be within 0..=1"));
+        }
+        if self.controller == Controller::Cartesian && self.control_mode != Mode::JointImpedance {
+            return Err(Invalid::new(
+                "controller",
+                "the cartesian controller runs in joint impedance mode (control_mode = \
+                 \"joint-impedance\")",
+            ));
+        }
+        self.switch.validate().map_err(|e| e.within("switch"))?;
+        self.cartesian.validate().map_err(|e| e.within("cartesian"))
+    }
+}
+
+impl Validate for SwitchConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !(self.f_0.is_finite() && self.f_0 >= 0.0) {
+            return Err(Invalid::new("f_0", "must be a force >= 0 N"));
+        }
+        if !positive(self.f_c) {
+            return Err(Invalid::new("f_c", "must be a force > 0 N"));
+        }
+        if !(0.0..1.0).contains(&self.hysteresis) {
+            return Err(Invalid::new("hysteresis", "must be within 0..1"));
+        }
+        if !(positive(self.cutoff_hz) && self.cutoff_hz < 500.0) {
+            return Err(Invalid::new(
+                "cutoff_hz",
+                "must be within 0..500 Hz (below Nyquist at 1 kHz)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for CartesianConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if self.k_h().is_none() {
+            return Err(Invalid::new(
+                "default_k_h",
+                "is not symmetric positive definite",
+            ));
+        }
+        if !(self.damping_ratio.is_finite() && (0.0..=2.0).contains(&self.damping_ratio)) {
+            return Err(Invalid::new("damping_ratio", "must be within 0..=2"));
+        }
+        self.payload
+            .payload()
+            .map(|_| ())
+            .map_err(|reason| Invalid::new("payload", reason))
+    }
+}
+
+impl CartesianConfig {
+    /// The configured K_h, if symmetric positive definite.
+    pub fn k_h(&self) -> Option<Matrix6<f64>> {
+        spd_6x6(self.default_k_h.as_flattened().try_into().ok()?)
+    }
+}
+
+/// Flags of a solver that missed this tick, in the order min-effort, CMS-CDS.
+pub const MISSED: [u64; 2] = [cf::MISSED_MIN_EFFORT, cf::MISSED_CMS_CDS];
+
+/// Whether `target` was computed from the robot/state of origin `origin_ns` (0: none yet).
+pub fn computed_from(target: &JointTarget, origin_ns: u64) -> bool {
+    origin_ns != 0 && target.header.origin_ns == origin_ns
+}
+
+/// The targets an answer uses, of the latest (min-effort, CMS-CDS): those computed from the
+/// state of origin `wanted`. Returns them and the [`MISSED`] flags of the solvers that are
+/// `running` but did not deliver one.
+pub fn select_targets(
+    latest: &[Option<JointTarget>; 2],
+    wanted: u64,
+    running: [bool; 2],
+) -> ([Option<JointTarget>; 2], u64) {
+    let used: [Option<JointTarget>; 2] =
+        core::array::from_fn(|i| latest[i].filter(|t| computed_from(t, wanted)));
+    let missed = (0..2)
+        .filter(|&i| running[i] && used[i].is_none())
+        .fold(0, |m, i| m | MISSED[i]);
+    (used, missed)
+}
+
+/// What the remote reads besides the measurement, this tick.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Inputs {
+    /// The (min-effort, CMS-CDS) targets chosen by [`select_targets`].
+    pub targets: [Option<JointTarget>; 2],
+    /// The newest sensors/ft force, when a sample came since the last tick.
+    pub ft_force: Option<[f64; 3]>,
+    /// Whether an F/T process publishes at all (else the robot's force is used).
+    pub ft_publishing: bool,
+    /// The newest estimator/stiffness K_h (row-major), when one came since the last tick.
+    pub k_h: Option<[f64; 36]>,
+}
+
+/// The remote's answer to one measurement.
+#[derive(Debug, Clone, Copy)]
+pub struct Answer {
+    /// The datagram's content, ready to encode.
+    pub command: Command,
+    /// The joint command, after the safety layer, rad.
+    pub q: [f64; 7],
+    /// The joint stiffness sent, Nm/rad (0 for the Cartesian baseline).
+    pub stiffness: [f64; 7],
+    /// The baseline's additional joint torque, Nm (0 otherwise).
+    pub add_torque: [f64; 7],
+    /// The soft switch's blend factor (eq. 17).
+    pub xi: f64,
+    /// [`cf`] bits: what the safety layer changed, and MIRRORED in monitor mode.
+    pub safety: u64,
+}
+
+/// The remote: its configuration, the robot model of the baseline, and what it carries
+/// from one tick to the next.
+pub struct Remote {
+    cfg: Config,
+    mode: ControlMode,
+    switch: SoftSwitch,
+    model: LwrModel,
+    model_data: LwrData,
+    k_h: Matrix6<f64>,
+    qd_filters: [Biquad; 7],
+    last_msr_q: Option<V7>,
+    x_hold: Option<Isometry3<f64>>,
+    last_ft: Option<[f64; 3]>,
+    last_q: Option<[f64; 7]>,
+    last_cart: Option<[f32; 12]>,
+}
+
+impl Remote {
+    /// A remote that has answered nothing yet.
+    pub fn new(cfg: Config) -> Result<Self, Invalid> {
+        cfg.validate()?;
+        let payload = cfg
+            .cartesian
+            .payload
+            .payload()
+            .map_err(|r| Invalid::new("cartesian.payload", r))?;
+        let k_h = cfg.cartesian.k_h().ok_or_else(|| {
+            Invalid::new(
+                "cartesian.default_k_h",
+                "is not symmetric positive definite",
+            )
+        })?;
+        Ok(Self {
+            mode: cfg.control_mode.fri(),
+            switch: SoftSwitch::new(SwitchParams {
+                f_0: cfg.switch.f_0,
+                f_c: cfg.switch.f_c,
+                hysteresis: cfg.switch.hysteresis,
+                cutoff_hz: cfg.switch.cutoff_hz,
+                rate_hz: 1000.0,
+            }),
+            model: teleimp_robot_model::lwr4plus_with(payload),
+            model_data: LwrData::default(),
+            k_h,
+            qd_filters: [Biquad::butterworth_lowpass(50.0, 1000.0); 7],
+            last_msr_q: None,
+            x_hold: None,
+            last_ft: None,
+            last_q: None,
+            last_cart: None,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The answer to `msr`: in monitor mode the mirror of the robot; in command mode
+    /// q = (1 - xi) q_e + xi q_c from the chosen targets (one alone if only one came, else
+    /// the last command held), with K_c = k_cms K_s from the CMS-CDS target (else the
+    /// configured stiffness), made safe by [`check_command`]; the Cartesian baseline's
+    /// torque instead when it is the controller.
+    pub fn tick(&mut self, msr: &Measurement, inputs: &Inputs) -> Answer {
+        let commanding = msr.state == State::Command;
+        let cartesian = self.cfg.controller == Controller::Cartesian;
+        let used = &inputs.targets;
+
+        // The interaction force for the soft switch (eq. 16-17), filtered every tick.
+        if let Some(f) = inputs.ft_force {
+            self.last_ft = Some(f);
+        }
+        let force = match (self.cfg.switch.force_source, self.last_ft) {
+            (ForceSource::Ft, Some(f)) if inputs.ft_publishing => Vector3::from(f),
+            _ => {
+                let f = &msr.est_ext_tcp_ft;
+                Vector3::new(f[0] as f64, f[1] as f64, f[2] as f64)
+            }
+        };
+        let xi = self
+            .switch
+            .update(&force.map(|v| if v.is_finite() { v } else { 0.0 }));
+
+        let mirrored: [f64; 7] =
+            core::array::from_fn(|i| (msr.cmd_jnt_pos[i] + msr.cmd_jnt_pos_fri_offset[i]) as f64);
+        let fresh_q = |i: usize| used[i].map(|t| V7::from(t.q));
+        let (desired, mode_flags) = if !commanding {
+            (mirrored, cf::MIRRORED)
+        } else {
+            let q = match (fresh_q(0), fresh_q(1)) {
+                (Some(q_e), Some(q_c)) => Some(blend(&q_e, &q_c, xi)),
+                (Some(q), None) | (None, Some(q)) => Some(q),
+                (None, None) => None,
+            };
+            (
+                q.map(Into::into).unwrap_or(self.last_q.unwrap_or(mirrored)),
+                0,
+            )
+        };
+        let stiffness: [f64; 7] = match used[1] {
+            Some(t) => core::array::from_fn(|i| {
+                let k = t.joint_stiffness[i];
+                if k.is_finite() {
+                    k.clamp(0.0, limits::JOINT_STIFFNESS)
+                } else {
+                    self.cfg.joint_stiffness[i]
+                }
+            }),
+            None => self.cfg.joint_stiffness,
+        };
+        let dt = if msr.desired_cmd_sample_time.is_finite() && msr.desired_cmd_sample_time > 0.0 {
+            msr.desired_cmd_sample_time as f64
+        } else {
+            0.001
+        };
+        let reference = self.last_q.unwrap_or(mirrored);
+        let (q_cmd, safety) = if commanding {
+            check_command(&desired, &reference, dt, self.cfg.position_margin_rad)
+        } else {
+            (desired, 0)
+        };
+        self.last_q = Some(q_cmd);
+
+        // Cartesian set-point: the mirrored frame in monitor mode, then held.
+        let mirrored_cart = compose_3x4(&msr.cmd_cart_pos, &msr.cmd_cart_pos_fri_offset);
+        let cart = if commanding {
+            *self.last_cart.get_or_insert(mirrored_cart)
+        } else {
+            mirrored_cart
+        };
+        self.last_cart = commanding.then_some(cart);
+
+        let add_torque = self.baseline_torque(msr, dt, inputs.k_h, cartesian && commanding);
+        let stiffness = if cartesian { [0.0; 7] } else { stiffness };
+
+        let mut command = Command {
+            header: Header {
+                send_seq: msr.header.send_seq,
+                refl_seq: msr.header.send_seq,
+            },
+            cmd_flags: required_flags(self.mode) | if cartesian { flags::JNTTRQ } else { 0 },
+            add_jnt_trq: add_torque.map(|v| v as f32),
+            jnt_pos: q_cmd.map(|v| v as f32),
+            cart_pos: cart,
+            jnt_stiffness: stiffness.map(|v| v as f32),
+            jnt_damping: self.cfg.joint_damping.map(|v| v as f32),
+            cart_stiffness: self.cfg.cart_stiffness.map(|v| v as f32),
+            cart_damping: self.cfg.cart_damping.map(|v| v as f32),
+            ..Default::default()
+        };
+        // Ask the KRL program for the configured mode (it changes only in monitor mode).
+        command.krl.int[0] = self.mode as i32;
+        Answer {
+            command,
+            q: q_cmd,
+            stiffness,
+            add_torque,
+            xi,
+            safety: safety | mode_flags,
+        }
+    }
+
+    /// The Cartesian baseline: tau = J^T K_h e_x - J^T D_c J qd around the flange pose held
+    /// since command mode began; the joint velocity is the measured position's difference,
+    /// low-passed at 50 Hz. Zero when `active` is false or the measurement is not finite.
+    fn baseline_torque(
+        &mut self,
+        msr: &Measurement,
+        dt: f64,
+        k_h: Option<[f64; 36]>,
+        active: bool,
+    ) -> [f64; 7] {
+        let q_msr = V7::from(msr.msr_jnt_pos.map(f64::from));
+        let qd = match self.last_msr_q {
+            Some(prev) => V7::from_fn(|i, _| self.qd_filters[i].step((q_msr[i] - prev[i]) / dt)),
+            None => V7::zeros(),
+        };
+        self.last_msr_q = Some(q_msr);
+        if let Some(k) = k_h {
+            self.k_h = spd_6x6(&k).unwrap_or(self.k_h);
+        }
+        if !active || !q_msr.iter().all(|v| v.is_finite()) {
+            if msr.state != State::Command {
+                self.x_hold = None;
+            }
+            return [0.0; 7];
+        }
+        let (model, data) = (&self.model, &mut self.model_data);
+        let x_d = *self.x_hold.get_or_insert_with(|| {
+            teleimp_robot_model::forward_kinematics(model, data, &q_msr);
+            teleimp_robot_model::frame_pose(model, data, model.tip)
+        });
+        let tau = cartesian_stiffness_torque(
+            model,
+            data,
+            &q_msr,
+            &qd,
+            &x_d,
+            &self.k_h,
+            self.cfg.cartesian.damping_ratio,
+        );
+        core::array::from_fn(|i| if tau[i].is_finite() { tau[i] } else { 0.0 })
+    }
+}
+
+impl Answer {
+    /// The answer as robot/command publishes it (stamps left to the caller).
+    pub fn joint_command(&self, mode: ControlMode, damping: &[f64; 7]) -> JointCommand {
+        let jnt_imp = mode == ControlMode::JntImp;
+        JointCommand {
+            fri_seq: self.command.header.refl_seq as u64,
+            flags: self.command.cmd_flags as u64,
+            mode: mode as u64,
+            q: self.q,
+            stiffness: if jnt_imp { self.stiffness } else { [0.0; 7] },
+            xi: self.xi,
+            add_torque: self.add_torque,
+            damping: if jnt_imp { *damping } else { [0.0; 7] },
+            safety: self.safety,
+            ..Default::default()
+        }
+    }
+}
+
+/// The robot's safety layer: makes `desired` safe to send. Non-finite entries keep the
+/// previous command, positions stay `margin` inside the limits, and each step stays within
+/// the velocity limit over `dt`. Returns the command and the [`cf`] bits of what changed.
+pub fn check_command(
+    desired: &[f64; 7],
+    previous: &[f64; 7],
+    dt: f64,
+    margin: f64,
+) -> ([f64; 7], u64) {
+    let mut q = *desired;
+    let mut safety = 0;
+    for i in 0..7 {
+        if !q[i].is_finite() {
+            q[i] = previous[i];
+            safety |= cf::NON_FINITE;
+        }
+        let limit = limits::POSITION[i] - margin;
+        if q[i].abs() > limit {
+            q[i] = q[i].clamp(-limit, limit);
+            safety |= cf::POSITION_CLAMPED;
+        }
+        let max_step = limits::VELOCITY[i] * dt;
+        let step = q[i] - previous[i];
+        if step.abs() > max_step {
+            q[i] = previous[i] + step.clamp(-max_step, max_step);
+            safety |= cf::VELOCITY_CLAMPED;
+        }
+    }
+    (q, safety)
+}
+
+/// a * b of two 3x4 row-major frames (FRI's cmdCartPos and its FRI offset).
+pub fn compose_3x4(a: &[f32; 12], b: &[f32; 12]) -> [f32; 12] {
+    core::array::from_fn(|i| {
+        let (r, c) = (i / 4, i % 4);
+        let mut v: f32 = (0..3).map(|k| a[r * 4 + k] * b[k * 4 + c]).sum();
+        if c == 3 {
+            v += a[r * 4 + 3];
+        }
+        v
+    })
+}
+
+/// The measurement in teleimp's conventions (wrench and Jacobian rows x y z rx ry rz,
+/// 4x4 pose), stamped `recv_ns`.
+pub fn robot_state(m: &Measurement, recv_ns: u64) -> RobotState {
+    let mut s = RobotState {
+        fri_seq: m.header.send_seq as u64,
+        fri_state: m.state as u64,
+        fri_quality: m.quality as u64,
+        control_mode: m.control as u64,
+        power: m.power as u64,
+        fri_time: m.timestamp as f64,
+        fri_stats: [m.answer_rate, m.latency, m.jitter, m.miss_rate].map(f64::from),
+        fri_miss_counter: m.miss_counter as u64,
+        ..Default::default()
+    };
+    s.header.stamp_ns = recv_ns;
+    s.header.origin_ns = recv_ns;
+    for i in 0..7 {
+        s.q[i] = m.msr_jnt_pos[i] as f64;
+        s.q_cmd[i] = (m.cmd_jnt_pos[i] + m.cmd_jnt_pos_fri_offset[i]) as f64;
+        s.tau[i] = m.msr_jnt_trq[i] as f64;
+        s.tau_ext[i] = m.est_ext_jnt_trq[i] as f64;
+        s.gravity[i] = m.gravity[i] as f64;
+    }
+    for (r, &fri_r) in teleimp_fri::CART_ROWS.iter().enumerate() {
+        s.ext_wrench[r] = m.est_ext_tcp_ft[fri_r] as f64;
+        for c in 0..7 {
+            s.jacobian[r * 7 + c] = m.jacobian[fri_r * 7 + c] as f64;
+        }
+    }
+    for (i, v) in m.msr_cart_pos.iter().enumerate() {
+        s.pose[i] = *v as f64;
+    }
+    s.pose[15] = 1.0;
+    for (d, v) in s.mass_matrix.iter_mut().zip(m.mass_matrix.iter()) {
+        *d = *v as f64;
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests;

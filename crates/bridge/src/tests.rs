@@ -1,0 +1,322 @@
+use super::*;
+use teleimp_config::load_validated;
+
+const SHIPPED: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../configs/fri-bridge/default.toml"
+);
+
+fn measurement(state: State, q: [f32; 7]) -> Measurement {
+    Measurement {
+        state,
+        msr_jnt_pos: q,
+        cmd_jnt_pos: q,
+        desired_cmd_sample_time: 0.001,
+        ..Default::default()
+    }
+}
+
+fn target(origin_ns: u64, q: [f64; 7], k: f64) -> JointTarget {
+    let mut t = JointTarget {
+        q,
+        joint_stiffness: [k; 7],
+        ..Default::default()
+    };
+    t.header.origin_ns = origin_ns;
+    t
+}
+
+fn joint_impedance() -> Config {
+    Config {
+        control_mode: Mode::JointImpedance,
+        ..Default::default()
+    }
+}
+
+fn with_targets(q_e: Option<[f64; 7]>, q_c: Option<([f64; 7], f64)>) -> Inputs {
+    Inputs {
+        targets: [
+            q_e.map(|q| target(1, q, 0.0)),
+            q_c.map(|(q, k)| target(1, q, k)),
+        ],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn shipped_default_file_equals_built_in_defaults_and_both_validate() {
+    let path = std::path::Path::new(SHIPPED);
+    assert_eq!(
+        load_validated::<Config>(Some(path), "fri-bridge").unwrap(),
+        Config::default()
+    );
+    load_validated::<Config>(None, "fri-bridge").unwrap();
+}
+
+#[test]
+fn validation_names_the_key() {
+    let refused = |c: Config| c.validate().unwrap_err().key;
+    let mut c = Config::default();
+    c.switch.cutoff_hz = 600.0;
+    assert_eq!(refused(c), "switch.cutoff_hz");
+    let mut c = Config::default();
+    c.cartesian.default_k_h[0][1] = 5.0;
+    assert_eq!(refused(c), "cartesian.default_k_h");
+    let mut c = Config::default();
+    c.cartesian.payload.mass = 20.0;
+    assert_eq!(refused(c), "cartesian.payload");
+    let mut c = Config::default();
+    c.joint_stiffness[3] = -1.0;
+    assert_eq!(refused(c), "joint_stiffness[3]");
+    let c = Config {
+        controller: Controller::Cartesian,
+        ..Default::default()
+    };
+    assert_eq!(refused(c), "controller");
+    let c = Config {
+        controller: Controller::Cartesian,
+        ..joint_impedance()
+    };
+    c.validate().unwrap();
+}
+
+#[test]
+fn select_targets_keeps_only_those_of_the_wanted_state() {
+    let latest = [
+        Some(target(7, [0.1; 7], 0.0)),
+        Some(target(6, [0.2; 7], 0.0)),
+    ];
+    let (used, missed) = select_targets(&latest, 7, [true, true]);
+    assert!(used[0].is_some() && used[1].is_none());
+    assert_eq!(missed, cf::MISSED_CMS_CDS);
+    // A solver that is not running cannot miss; no state yet means nothing is used.
+    let (_, missed) = select_targets(&latest, 7, [true, false]);
+    assert_eq!(missed, 0);
+    let (used, missed) = select_targets(&latest, 0, [true, true]);
+    assert_eq!(used, [None, None]);
+    assert_eq!(missed, cf::MISSED_MIN_EFFORT | cf::MISSED_CMS_CDS);
+}
+
+#[test]
+fn monitor_mode_mirrors_the_robot() {
+    let mut remote = Remote::new(joint_impedance()).unwrap();
+    let mut m = measurement(State::Monitor, [0.3; 7]);
+    m.cmd_jnt_pos_fri_offset = [0.01; 7];
+    m.header.send_seq = 42;
+    let a = remote.tick(&m, &with_targets(Some([1.0; 7]), None));
+    for i in 0..7 {
+        assert!((a.q[i] - 0.31).abs() < 1e-6, "{:?}", a.q);
+    }
+    assert_eq!(a.safety, cf::MIRRORED);
+    assert_eq!(a.command.header.refl_seq, 42);
+    assert_eq!(a.command.krl.int[0], ControlMode::JntImp as i32);
+    assert_eq!(a.stiffness, [1000.0; 7]);
+}
+
+#[test]
+fn command_mode_blends_by_the_interaction_force() {
+    let mut remote = Remote::new(joint_impedance()).unwrap();
+    let q0 = [0.2f32; 7];
+    let (q_e, q_c) = ([0.2001; 7], [0.1999; 7]);
+    let inputs = with_targets(Some(q_e), Some((q_c, 700.0)));
+    // No force: xi = 0 and the command is q_e exactly.
+    let a = remote.tick(&measurement(State::Command, q0), &inputs);
+    assert_eq!(a.xi, 0.0);
+    assert_eq!(a.q, q_e);
+    assert_eq!(a.stiffness, [700.0; 7]);
+    // A steady 20 N push (above f_0 + f_c): once the filter has settled, q_c exactly.
+    let mut pushed = measurement(State::Command, q0);
+    pushed.est_ext_tcp_ft = [0.0, 0.0, 20.0, 0.0, 0.0, 0.0];
+    let mut a = remote.tick(&pushed, &inputs);
+    let first_xi = a.xi;
+    for _ in 0..2000 {
+        a = remote.tick(&pushed, &inputs);
+    }
+    assert!(first_xi < 1.0, "the force is low-passed");
+    assert_eq!(a.xi, 1.0);
+    assert_eq!(a.q, q_c);
+}
+
+#[test]
+fn one_solver_alone_is_followed_and_none_holds_the_last_command() {
+    let mut remote = Remote::new(joint_impedance()).unwrap();
+    let q0 = [0.2f32; 7];
+    let a = remote.tick(
+        &measurement(State::Command, q0),
+        &with_targets(None, Some(([0.2001; 7], 500.0))),
+    );
+    assert_eq!(a.q, [0.2001; 7]);
+    let held = remote.tick(&measurement(State::Command, q0), &Inputs::default());
+    assert_eq!(held.q, [0.2001; 7]);
+    // Without a CMS-CDS target the configured stiffness is sent.
+    assert_eq!(held.stiffness, [1000.0; 7]);
+    // The first tick of command mode with nothing at all holds the mirrored command.
+    let mut fresh = Remote::new(joint_impedance()).unwrap();
+    let a = fresh.tick(&measurement(State::Command, q0), &Inputs::default());
+    assert_eq!(a.q, [0.2f32 as f64; 7]);
+}
+
+#[test]
+fn k_c_is_clamped_to_the_robots_range_and_nan_falls_back() {
+    let mut remote = Remote::new(joint_impedance()).unwrap();
+    let q = [0.2f32; 7];
+    let mut t = target(1, [0.2f32 as f64; 7], 1e9);
+    t.joint_stiffness[2] = f64::NAN;
+    t.joint_stiffness[4] = -3.0;
+    let a = remote.tick(
+        &measurement(State::Command, q),
+        &Inputs {
+            targets: [None, Some(t)],
+            ..Default::default()
+        },
+    );
+    assert_eq!(a.stiffness[0], limits::JOINT_STIFFNESS);
+    assert_eq!(a.stiffness[2], 1000.0);
+    assert_eq!(a.stiffness[4], 0.0);
+}
+
+#[test]
+fn the_safety_layer_acts_on_solver_targets() {
+    let mut remote = Remote::new(joint_impedance()).unwrap();
+    let q = [0.0f32; 7];
+    let mut wild = [0.0; 7];
+    wild[0] = f64::NAN;
+    wild[1] = 3.0;
+    let a = remote.tick(
+        &measurement(State::Command, q),
+        &with_targets(Some(wild), None),
+    );
+    assert_eq!(a.q[0], 0.0);
+    // dt is the measurement's f32 sample time.
+    let max_step = limits::VELOCITY[1] * f64::from(0.001f32);
+    assert!((a.q[1] - max_step).abs() < 1e-15, "{:?}", a.q);
+    assert_eq!(
+        a.safety,
+        cf::NON_FINITE | cf::POSITION_CLAMPED | cf::VELOCITY_CLAMPED
+    );
+    assert!(a.command.jnt_pos.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn the_ft_force_drives_the_switch_only_while_an_ft_process_publishes() {
+    let cfg = Config {
+        switch: SwitchConfig {
+            force_source: ForceSource::Ft,
+            ..Default::default()
+        },
+        ..joint_impedance()
+    };
+    let mut remote = Remote::new(cfg).unwrap();
+    let m = measurement(State::Command, [0.2; 7]);
+    let mut inputs = with_targets(Some([0.2f32 as f64; 7]), Some(([0.2f32 as f64; 7], 500.0)));
+    inputs.ft_force = Some([0.0, 30.0, 0.0]);
+    inputs.ft_publishing = true;
+    let mut a = remote.tick(&m, &inputs);
+    inputs.ft_force = None; // no new sample: the last one still counts
+    for _ in 0..500 {
+        a = remote.tick(&m, &inputs);
+    }
+    assert_eq!(a.xi, 1.0);
+    // The F/T process is gone: the robot reports no force, so xi falls back to 0.
+    inputs.ft_publishing = false;
+    for _ in 0..2000 {
+        a = remote.tick(&m, &inputs);
+    }
+    assert_eq!(a.xi, 0.0);
+}
+
+#[test]
+fn cartesian_baseline_pulls_back_to_the_held_pose_with_zero_joint_stiffness() {
+    let cfg = Config {
+        controller: Controller::Cartesian,
+        ..joint_impedance()
+    };
+    let mut remote = Remote::new(cfg).unwrap();
+    let q0 = [0.1f32, 0.5, 0.0, -1.2, 0.0, 0.6, 0.0];
+    let a = remote.tick(&measurement(State::Command, q0), &Inputs::default());
+    assert_eq!(a.stiffness, [0.0; 7]);
+    assert_ne!(a.command.cmd_flags & flags::JNTTRQ, 0);
+    // At the held pose, at rest: no torque.
+    assert!(
+        a.add_torque.iter().all(|t| t.abs() < 1e-9),
+        "{:?}",
+        a.add_torque
+    );
+    // Pushed away in joint 1 (slowly, so damping is small): the torque pulls it back.
+    let mut moved = q0;
+    for step in 1..=100 {
+        moved[1] = q0[1] + 0.0005 * step as f32;
+        remote.tick(&measurement(State::Command, moved), &Inputs::default());
+    }
+    let a = remote.tick(&measurement(State::Command, moved), &Inputs::default());
+    assert!(a.add_torque[1] < -1.0, "{:?}", a.add_torque);
+    // Back in monitor mode the set-point is released and the torque is zero.
+    let a = remote.tick(&measurement(State::Monitor, moved), &Inputs::default());
+    assert_eq!(a.add_torque, [0.0; 7]);
+}
+
+#[test]
+fn joint_command_reports_what_was_sent() {
+    let mut remote = Remote::new(joint_impedance()).unwrap();
+    let mut m = measurement(State::Command, [0.2; 7]);
+    m.header.send_seq = 9;
+    let a = remote.tick(&m, &with_targets(None, Some(([0.2f32 as f64; 7], 800.0))));
+    let c = a.joint_command(ControlMode::JntImp, &[0.7; 7]);
+    assert_eq!(
+        (c.fri_seq, c.q, c.stiffness, c.damping),
+        (9, a.q, [800.0; 7], [0.7; 7])
+    );
+    let c = a.joint_command(ControlMode::Position, &[0.7; 7]);
+    assert_eq!((c.stiffness, c.damping), ([0.0; 7], [0.0; 7]));
+}
+
+#[test]
+fn check_command_replaces_nan_and_clamps() {
+    let prev = [0.0; 7];
+    let mut want = [0.0001; 7];
+    want[0] = f64::NAN;
+    want[1] = 10.0;
+    let (q, safety) = check_command(&want, &prev, 0.001, 0.01);
+    assert_eq!(q[0], 0.0);
+    assert!((q[1] - limits::VELOCITY[1] * 0.001).abs() < 1e-15);
+    assert_eq!(q[2], 0.0001);
+    assert_eq!(
+        safety,
+        cf::NON_FINITE | cf::POSITION_CLAMPED | cf::VELOCITY_CLAMPED
+    );
+    // Inside the limits but not the margin: the command moves inward, at most one
+    // velocity-limited step per cycle, and never outside the limits.
+    let near: [f64; 7] = core::array::from_fn(|i| limits::POSITION[i] - 0.0001);
+    let (q, safety) = check_command(&near, &near, 0.001, 0.01);
+    for i in 0..7 {
+        assert!(q[i].abs() < limits::POSITION[i]);
+        assert!((near[i] - q[i] - limits::VELOCITY[i] * 0.001).abs() < 1e-12);
+    }
+    assert_ne!(safety & cf::POSITION_CLAMPED, 0);
+}
+
+#[test]
+fn frames_compose() {
+    let id = teleimp_fri::IDENTITY_FRAME;
+    let shift = [1.0, 0.0, 0.0, 0.5, 0.0, 1.0, 0.0, -0.25, 0.0, 0.0, 1.0, 2.0];
+    // 90 degrees about z.
+    let turn = [0.0, -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    assert_eq!(compose_3x4(&id, &shift), shift);
+    assert_eq!(compose_3x4(&shift, &id), shift);
+    let ts = compose_3x4(&turn, &shift);
+    assert_eq!([ts[3], ts[7], ts[11]], [0.25, 0.5, 2.0]);
+    assert_eq!(&ts[..3], &[0.0, -1.0, 0.0]);
+}
+
+#[test]
+fn robot_state_reorders_fri_rotations() {
+    let mut m = Measurement {
+        est_ext_tcp_ft: [1.0, 2.0, 3.0, 30.0, 20.0, 10.0],
+        ..Default::default()
+    };
+    m.jacobian[3 * 7] = 7.0; // FRI row RZ, column 0
+    let s = robot_state(&m, 5);
+    assert_eq!(s.ext_wrench, [1.0, 2.0, 3.0, 10.0, 20.0, 30.0]);
+    assert_eq!(s.jacobian[5 * 7], 7.0); // teleimp row wz
+    assert_eq!(s.header.origin_ns, 5);
+}
