@@ -206,7 +206,7 @@ struct QualityConfig {
 impl Default for Config {
     fn default() -> Self {
         Self {
-            remote: "127.0.0.1:49938".parse().unwrap(),
+            remote: teleimp_fri::DEFAULT_REMOTE,
             bind: "127.0.0.1:0".parse().unwrap(),
             period_s: 0.001,
             // Flange pointing down, the peg's tip 5 cm above the hole, the elbow swung out:

@@ -18,22 +18,18 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use clap::Parser;
 use ipc_types::services::{EMG, ESTIMATOR_CONTROL, STIFFNESS, STIFFNESS_STANDBY};
 use ipc_types::{
     monotonic_ns, process_state, EmgSample, EstimatorCommand, EstimatorCounters, StiffnessEstimate,
 };
-use nalgebra::SVector;
-use teleimp_emg::{Envelope, OperatorFile};
+use nalgebra::{Matrix6, SVector};
+use teleimp_emg::{Envelope, EnvelopeConfig, OperatorFile, StiffnessModel};
 use teleimp_runtime::handover::{self, Arrival, Window};
-use teleimp_runtime::{config, try_run_waitset, ProcessArgs};
+use teleimp_runtime::node::{self, Error, Node};
+use teleimp_runtime::{config, Context, ProcessArgs, Publisher, Subscriber};
 
-/// stiffness-estimator: the operator's endpoint stiffness K_h from 8 EMG channels.
-#[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
+#[derive(Debug, clap::Args)]
 struct Args {
-    #[command(flatten)]
-    common: ProcessArgs,
     /// Operator file (configs/operator/NAME.toml) whose model and MVC are used.
     #[arg(long, visible_alias = "config", value_name = "FILE")]
     calibration: Option<PathBuf>,
@@ -47,157 +43,239 @@ struct Args {
     standby: bool,
 }
 
-fn main() -> std::process::ExitCode {
-    teleimp_runtime::run_main("stiffness-estimator", run)
+/// The model, chosen and checked before the process joins the graph.
+struct Prepared {
+    model: StiffnessModel,
+    envelope: EnvelopeConfig,
+    which: String,
+    standby: bool,
 }
 
-fn run() -> Result<(), Box<dyn std::error::Error>> {
-    let args = Args::parse();
-    // The model first: a bad operator file stops the process before it joins the graph.
-    let file = match &args.calibration {
-        Some(path) => {
-            let file: OperatorFile = config::load(path)?;
-            file.validate()
-                .map_err(|(key, reason)| config::invalid(path, key, reason))?;
-            if file.rate_hz != EMG.rate_hz as f64 {
-                return Err(config::invalid(
-                    path,
-                    "rate_hz",
-                    format!(
+struct Estimator {
+    emg: Subscriber<EmgSample>,
+    control: Subscriber<EstimatorCommand>,
+    core: Core,
+}
+
+/// Everything but the inputs, so that a sample can be handled while the input is read.
+struct Core {
+    estimates: Publisher<StiffnessEstimate>,
+    standby: Publisher<StiffnessEstimate>,
+    instance: u64,
+    model: StiffnessModel,
+    envelope: Envelope,
+    dt: f64,
+    counters: EstimatorCounters,
+    /// seq and origin_ns of the newest EMG sample processed.
+    last: Option<(u64, u64)>,
+    last_estimate: Option<u64>,
+    last_k_h: Option<Matrix6<f64>>,
+    window: Window,
+    /// The state last reported, and whether the next heartbeat must go out at once.
+    reported: u64,
+    changed: bool,
+}
+
+impl Node for Estimator {
+    const NAME: &'static str = "stiffness-estimator";
+    type Args = Args;
+    type Counters = EstimatorCounters;
+    type Prepared = Prepared;
+
+    fn prepare(args: Args) -> Result<Prepared, Error> {
+        // A bad operator file stops the process before it joins the graph.
+        let file = match &args.calibration {
+            Some(path) => {
+                let file: OperatorFile = config::load(path)?;
+                file.validate()
+                    .map_err(|(key, reason)| config::invalid(path, key, reason))?;
+                if file.rate_hz != EMG.rate_hz as f64 {
+                    let reason = format!(
                         "{} Hz, but {} carries EMG at {} Hz",
                         file.rate_hz, EMG.name, EMG.rate_hz
-                    ),
-                )
-                .into());
+                    );
+                    return Err(config::invalid(path, "rate_hz", reason).into());
+                }
+                Some((path.as_path(), file))
             }
-            Some((path.as_path(), file))
-        }
-        None => None,
-    };
-    let (model, envelope_config, which) = teleimp_sim::operator::estimator_model(
-        file.as_ref().map(|(path, f)| (*path, f)),
-        args.operator_seed,
-        EMG.rate_hz as f64,
-    );
-    let (ctx, mut heartbeat) = args.common.start("stiffness-estimator")?;
-    let instance = args.common.instance;
-    let emg = ctx.subscriber::<EmgSample>(&EMG)?;
-    let control = ctx.subscriber::<EstimatorCommand>(&ESTIMATOR_CONTROL)?;
-    let estimates = ctx.publisher::<StiffnessEstimate>(&STIFFNESS)?;
-    let standby = ctx.publisher::<StiffnessEstimate>(&STIFFNESS_STANDBY)?;
-    let waitset = ctx.waitset()?;
-    let _guard = waitset
-        .attach_notification(&emg)
-        .map_err(|e| format!("cannot attach sensors/emg to the WaitSet: {e:?}"))?;
-    let _control_guard = waitset
-        .attach_notification(&control)
-        .map_err(|e| format!("cannot attach estimator/control to the WaitSet: {e:?}"))?;
-    let _tick = waitset
-        .attach_interval(Duration::from_millis(100))
-        .map_err(|e| format!("cannot attach an interval to the WaitSet: {e:?}"))?;
+            None => None,
+        };
+        let (model, envelope, which) = teleimp_sim::operator::estimator_model(
+            file.as_ref().map(|(path, f)| (*path, f)),
+            args.operator_seed,
+            EMG.rate_hz as f64,
+        );
+        Ok(Prepared {
+            model,
+            envelope,
+            which,
+            standby: args.standby,
+        })
+    }
 
-    let mut envelope = Envelope::new(envelope_config);
-    let dt = 2.0 / envelope.config.rate_hz;
-    let mut counters = EstimatorCounters::default();
-    // seq and origin_ns of the newest EMG sample processed.
-    let mut last: Option<(u64, u64)> = None;
-    let mut last_estimate: Option<u64> = None;
-    let mut last_k_h: Option<nalgebra::Matrix6<f64>> = None;
-    let mut window = if args.standby {
-        Window::NONE
-    } else {
-        Window::ALL
-    };
-    let mut reported = process_state::STARTING;
-    println!(
-        "{}: instance {instance}{}, model: {which}",
-        ctx.name,
-        if args.standby { " (standby)" } else { "" }
-    );
+    fn open(ctx: &Context, common: &ProcessArgs, p: Prepared) -> Result<Self, Error> {
+        let instance = common.instance;
+        println!(
+            "{}: instance {instance}{}, model: {}",
+            ctx.name,
+            if p.standby { " (standby)" } else { "" },
+            p.which
+        );
+        let envelope = Envelope::new(p.envelope);
+        let core = Core {
+            estimates: ctx.publisher(&STIFFNESS)?,
+            standby: ctx.publisher(&STIFFNESS_STANDBY)?,
+            instance,
+            model: p.model,
+            dt: 2.0 / envelope.config.rate_hz,
+            envelope,
+            counters: EstimatorCounters::default(),
+            last: None,
+            last_estimate: None,
+            last_k_h: None,
+            window: if p.standby { Window::NONE } else { Window::ALL },
+            reported: process_state::STARTING,
+            changed: false,
+        };
+        Ok(Self {
+            emg: ctx.subscriber(&EMG)?,
+            control: ctx.subscriber(&ESTIMATOR_CONTROL)?,
+            core,
+        })
+    }
 
-    try_run_waitset(&waitset, Duration::from_millis(100), |_| {
+    fn wait(&mut self, max: Duration) -> Result<bool, Error> {
+        let fds = [self.emg.raw_fd(), self.control.raw_fd()];
+        Ok(teleimp_runtime::wait_any_readable(&fds, max)?)
+    }
+
+    fn on_wake(&mut self) -> Result<(), Error> {
         // Commands first: a window that moves applies to the samples of this wake-up.
-        let before = window;
-        control.receive_all(|c| {
-            if c.instance != instance {
-                return;
-            }
-            let next = Window {
-                from: c.publish_from,
-                until: c.publish_until,
-            };
-            if window.too_late(&next, last_estimate) {
-                counters.late_commands += 1;
-            }
-            window = next;
-        })?;
+        let core = &mut self.core;
+        let before = core.window;
+        self.control.receive_all(|c| core.command(c))?;
         let mut result = Ok(());
-        emg.receive_all(|s| {
-            match handover::arrival(last, s.header.seq, s.header.origin_ns) {
-                Arrival::Next { gaps } => counters.gaps += gaps,
-                Arrival::SourceRestart => counters.source_restarts += 1,
-                Arrival::AlreadySeen => return,
+        self.emg.receive_all(|s| {
+            if let Err(e) = core.estimate(s) {
+                result = Err(e);
             }
-            last = Some((s.header.seq, s.header.origin_ns));
-            let (_, p) = envelope.step(&s.raw);
-            counters.samples += 1;
-            let Some(seq) = handover::estimate_seq(s.header.seq) else {
-                return;
-            };
-            let sigma = model.sigma(&SVector::from(p));
-            let k_h = model.k_h(&sigma);
-            let k_h_dot = last_k_h
-                .map(|prev| (k_h - prev) / dt)
-                .unwrap_or_else(nalgebra::Matrix6::zeros);
-            last_k_h = Some(k_h);
-            let mut e = StiffnessEstimate {
-                activation: p,
-                sigma: sigma.into(),
-                instance,
-                ..Default::default()
-            };
-            e.k_h.copy_from_slice(k_h.transpose().as_slice()); // row-major
-            e.k_h_dot.copy_from_slice(k_h_dot.transpose().as_slice());
-            e.header.stamp_ns = monotonic_ns();
-            e.header.origin_ns = s.header.origin_ns;
-            let (port, count) = if window.contains(seq) {
-                (&estimates, &mut counters.estimates)
-            } else {
-                (&standby, &mut counters.standby_estimates)
-            };
-            port.set_next_seq(seq);
-            if let Err(err) = port.send(e) {
-                result = Err(err);
-            }
-            *count += 1;
-            last_estimate = Some(seq);
         })?;
-        result?;
-        counters.last_seq = last_estimate.unwrap_or(0);
-        counters.publish_from = window.from;
-        counters.publish_until = window.until;
+        core.changed |= before != core.window;
+        result
+    }
+
+    fn state(&self) -> u64 {
+        self.core.state()
+    }
+
+    /// A moved window or a new state (standby -> running at the handover) is reported at
+    /// once.
+    fn heartbeat_due(&mut self) -> bool {
+        let c = &mut self.core;
+        let state = c.state();
+        let due = c.changed || state != c.reported;
+        (c.reported, c.changed) = (state, false);
+        due
+    }
+
+    fn ticks(&self) -> u64 {
+        self.core.counters.samples
+    }
+
+    fn counters(&self) -> EstimatorCounters {
+        let core = &self.core;
+        EstimatorCounters {
+            last_seq: core.last_estimate.unwrap_or(0),
+            publish_from: core.window.from,
+            publish_until: core.window.until,
+            ..core.counters
+        }
+    }
+
+    fn summary(&self) -> String {
+        let c = &self.core.counters;
+        format!(
+            "stopped after {} samples, {} estimates, {} gaps",
+            c.samples, c.estimates, c.gaps
+        )
+    }
+}
+
+impl Core {
+    /// A command of the supervisor: this instance's new window.
+    fn command(&mut self, c: &EstimatorCommand) {
+        if c.instance != self.instance {
+            return;
+        }
+        let next = Window {
+            from: c.publish_from,
+            until: c.publish_until,
+        };
+        if self.window.too_late(&next, self.last_estimate) {
+            self.counters.late_commands += 1;
+        }
+        self.window = next;
+    }
+
+    fn state(&self) -> u64 {
         // Before the first estimate: running unless started in standby.
-        let active = last_estimate.map_or(window.from == 0, |s| window.contains(s));
-        let state = if active {
+        let active = self
+            .last_estimate
+            .map_or(self.window.from == 0, |s| self.window.contains(s));
+        if active {
             process_state::RUNNING
         } else {
             process_state::STANDBY
-        };
-        // A moved window or a new state (standby -> running at the handover) is reported
-        // at once.
-        let changed =
-            state != reported || before.from != window.from || before.until != window.until;
-        reported = state;
-        if changed {
-            heartbeat.send_now(state, counters.samples, counters)?;
-        } else {
-            heartbeat.maybe_send(state, counters.samples, counters)?;
         }
+    }
+
+    /// One EMG sample through the envelope chain; at an odd seq, the estimate (eq. 1-2)
+    /// on the service its window says.
+    fn estimate(&mut self, s: &EmgSample) -> Result<(), Error> {
+        let c = &mut self.counters;
+        match handover::arrival(self.last, s.header.seq, s.header.origin_ns) {
+            Arrival::Next { gaps } => c.gaps += gaps,
+            Arrival::SourceRestart => c.source_restarts += 1,
+            Arrival::AlreadySeen => return Ok(()),
+        }
+        self.last = Some((s.header.seq, s.header.origin_ns));
+        let (_, p) = self.envelope.step(&s.raw);
+        c.samples += 1;
+        let Some(seq) = handover::estimate_seq(s.header.seq) else {
+            return Ok(());
+        };
+        let sigma = self.model.sigma(&SVector::from(p));
+        let k_h = self.model.k_h(&sigma);
+        let k_h_dot = self
+            .last_k_h
+            .map(|prev| (k_h - prev) / self.dt)
+            .unwrap_or_else(Matrix6::zeros);
+        self.last_k_h = Some(k_h);
+        let mut e = StiffnessEstimate {
+            activation: p,
+            sigma: sigma.into(),
+            instance: self.instance,
+            ..Default::default()
+        };
+        e.k_h.copy_from_slice(k_h.transpose().as_slice()); // row-major
+        e.k_h_dot.copy_from_slice(k_h_dot.transpose().as_slice());
+        e.header.stamp_ns = monotonic_ns();
+        e.header.origin_ns = s.header.origin_ns;
+        let (port, count) = if self.window.contains(seq) {
+            (&self.estimates, &mut c.estimates)
+        } else {
+            (&self.standby, &mut c.standby_estimates)
+        };
+        port.set_next_seq(seq);
+        port.send(e)?;
+        *count += 1;
+        self.last_estimate = Some(seq);
         Ok(())
-    })?;
-    println!(
-        "{}: stopped after {} samples, {} estimates, {} gaps",
-        ctx.name, counters.samples, counters.estimates, counters.gaps
-    );
-    Ok(())
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    node::run::<Estimator>(
+        "stiffness-estimator: the operator's endpoint stiffness K_h from 8 EMG channels",
+    )
 }

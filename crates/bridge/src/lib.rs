@@ -30,10 +30,6 @@ use teleimp_fri::robot::required_flags;
 use teleimp_fri::{flags, Command, ControlMode, Header, Measurement, State};
 use teleimp_robot_model::{LwrData, LwrModel, PayloadConfig};
 
-/// The FRI port the remote listens on unless configured otherwise (robot-sim's default
-/// `--remote`).
-pub const DEFAULT_BIND: &str = "127.0.0.1:49938";
-
 /// What commands the robot in command mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
@@ -140,7 +136,7 @@ pub struct SwitchConfig {
 impl Default for Config {
     fn default() -> Self {
         Self {
-            bind: DEFAULT_BIND.parse().expect("a socket address"),
+            bind: teleimp_fri::DEFAULT_REMOTE,
             targets: Targets::PreviousTick,
             deadline_budget_us: 400,
             position_margin_rad: 0.01,
@@ -159,13 +155,7 @@ impl Default for Config {
 impl Default for CartesianConfig {
     fn default() -> Self {
         Self {
-            default_k_h: core::array::from_fn(|r| {
-                core::array::from_fn(|c| match (r == c, r < 3) {
-                    (false, _) => 0.0,
-                    (true, true) => 800.0,
-                    (true, false) => 20.0,
-                })
-            }),
+            default_k_h: teleimp_control::stiffness::DEFAULT_K_H,
             damping_ratio: 0.7,
             payload: PayloadConfig::default(),
         }

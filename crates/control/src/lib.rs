@@ -6,7 +6,8 @@
 //! - [`switch`]: the priority-based soft switch between them (eq. 16-17);
 //! - [`baseline`]: the original Tele-Impedance Cartesian stiffness law;
 //! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18);
-//! - [`reference`]: the operator's wrist pose mapped to the desired flange pose.
+//! - [`reference`]: the operator's wrist pose mapped to the desired flange pose;
+//! - [`solver_config`]: the solvers' configuration files, validated.
 //!
 //! Variables are named after the paper (k_cms, K_s, J_y, xi); each equation is cited where
 //! it is implemented, with the FIX and CHOICE readings of the design's EQUATIONS.md.
@@ -16,6 +17,7 @@ pub mod baseline;
 pub mod cms_cds;
 pub mod min_effort;
 pub mod reference;
+pub mod solver_config;
 pub mod stiffness;
 pub mod switch;
 

@@ -62,6 +62,19 @@ pub fn block_weights(lin: f64, coupling: f64, rot: f64) -> Vect {
     w
 }
 
+/// The human stiffness used while no estimator publishes (the solvers' and the Cartesian
+/// baseline's default): translational 800 N/m, rotational 20 Nm/rad, no coupling (the
+/// paper's orders of magnitude), rows of 6.
+pub const DEFAULT_K_H: [[f64; 6]; 6] = {
+    let mut k = [[0.0; 6]; 6];
+    let mut i = 0;
+    while i < 6 {
+        k[i][i] = if i < 3 { 800.0 } else { 20.0 };
+        i += 1;
+    }
+    k
+};
+
 /// A 6x6 stiffness from outside (a sample, a file), row-major, if it is usable: finite,
 /// symmetric and positive definite.
 pub fn spd_6x6(k: &[f64; 36]) -> Option<Matrix6<f64>> {

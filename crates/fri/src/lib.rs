@@ -26,6 +26,12 @@ use std::fmt;
 pub mod limits;
 pub mod robot;
 
+/// Where the FRI remote listens unless configured otherwise: fri-bridge's default bind and
+/// robot-sim's default remote (KUKA's FRI examples use port 49938).
+pub const DEFAULT_REMOTE: std::net::SocketAddr = std::net::SocketAddr::V4(
+    std::net::SocketAddrV4::new(std::net::Ipv4Addr::LOCALHOST, 49938),
+);
+
 // ---------------------------------------------------------------------------
 // Sizes and identifiers
 // ---------------------------------------------------------------------------

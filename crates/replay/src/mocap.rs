@@ -86,25 +86,45 @@ pub fn frame_at(cursor: &mut Cursor<14>, t: f64) -> Option<(MocapFrame, bool)> {
     } else {
         (a[13] as u64) & (b[13] as u64)
     };
-    let mut f = MocapFrame::default();
-    if mask & mocap_valid::WRIST != 0 {
-        let r = q.to_rotation_matrix();
-        for i in 0..3 {
-            for j in 0..3 {
-                f.wrist_pose[i * 4 + j] = r[(i, j)];
-            }
-            f.wrist_pose[i * 4 + 3] = v[i];
+    let r = q.to_rotation_matrix();
+    let mut wrist = [0.0; 16];
+    for i in 0..3 {
+        for j in 0..3 {
+            wrist[i * 4 + j] = r[(i, j)];
         }
-        f.wrist_pose[15] = 1.0;
+        wrist[i * 4 + 3] = v[i];
     }
-    if mask & mocap_valid::ELBOW != 0 {
-        f.elbow = [v[7], v[8], v[9]];
-    }
-    if mask & mocap_valid::SHOULDER != 0 {
-        f.shoulder = [v[10], v[11], v[12]];
-    }
-    f.valid_mask = mask;
+    wrist[15] = 1.0;
+    let seen = |bit: u64| mask & bit != 0;
+    let f = frame_of(
+        seen(mocap_valid::WRIST).then_some(wrist),
+        seen(mocap_valid::ELBOW).then_some([v[7], v[8], v[9]]),
+        seen(mocap_valid::SHOULDER).then_some([v[10], v[11], v[12]]),
+    );
     Some((f, at.gap))
+}
+
+/// A frame of the markers seen (header left zero): an unseen marker has its valid bit
+/// cleared and its values zero.
+pub fn frame_of(
+    wrist_pose: Option<[f64; 16]>,
+    elbow: Option<[f64; 3]>,
+    shoulder: Option<[f64; 3]>,
+) -> MocapFrame {
+    let mut f = MocapFrame::default();
+    if let Some(w) = wrist_pose {
+        f.wrist_pose = w;
+        f.valid_mask |= mocap_valid::WRIST;
+    }
+    if let Some(e) = elbow {
+        f.elbow = e;
+        f.valid_mask |= mocap_valid::ELBOW;
+    }
+    if let Some(s) = shoulder {
+        f.shoulder = s;
+        f.valid_mask |= mocap_valid::SHOULDER;
+    }
+    f
 }
 
 #[cfg(test)]

@@ -132,11 +132,17 @@ impl SampleClock {
         self.tick_at(monotonic_ns())
     }
 
+    /// When the last sample of the next frame is due, ns (one sample per frame: the next
+    /// sample's due time).
+    pub fn frame_due_ns(&self) -> u64 {
+        self.due_ns(self.next + self.frame - 1)
+    }
+
     /// Sleeps until the last sample of the next frame is due and returns the time of
     /// waking: take the samples with [`SampleClock::tick_at`] while
     /// [`SampleClock::next_due_ns`] is not after it.
     pub fn wait_frame(&mut self) -> u64 {
-        sleep_until_ns(self.due_ns(self.next + self.frame - 1));
+        sleep_until_ns(self.frame_due_ns());
         monotonic_ns()
     }
 }

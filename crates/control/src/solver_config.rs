@@ -1,0 +1,217 @@
+//! The solvers' configurations (configs/solvers/*.toml), validated with their built-in
+//! defaults alike: what the solver processes read, turned into [`MinEffortParams`] and
+//! [`CmsCdsParams`] for a model.
+
+use serde::Deserialize;
+use teleimp_config::{Invalid, Validate};
+use teleimp_robot_model::PayloadConfig;
+
+use crate::cms_cds::CmsCdsParams;
+use crate::min_effort::MinEffortParams;
+use crate::reference::ReferenceConfig;
+use crate::stiffness::spd_6x6 as spd;
+use crate::M6;
+
+/// The keys both solvers have: what is on the flange, the reference, the control period.
+fn common(payload: &PayloadConfig, reference: &ReferenceConfig, dt: f64) -> Result<(), Invalid> {
+    payload.payload().map_err(|e| Invalid::new("payload", e))?;
+    reference
+        .registration()
+        .map_err(|(key, reason)| Invalid::new(key, reason))?;
+    if !(dt > 0.0 && dt <= 0.01) {
+        return Err(Invalid::new("dt", "must be within 0..=0.01 s"));
+    }
+    Ok(())
+}
+
+/// The minimum-effort solver's configuration (configs/solvers/min_effort.toml).
+#[derive(Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MinEffortConfig {
+    /// CLIK gain on the pose error, 1/s.
+    pub k_p: f64,
+    /// Gradient gain of the null-space descent.
+    pub alpha: f64,
+    /// Joint speed cap, fraction of the velocity limits.
+    pub speed_fraction: f64,
+    /// What is on the flange (as robot-sim's).
+    pub payload: PayloadConfig,
+    /// Control period, s (the FRI cycle).
+    pub dt: f64,
+    /// The operator's wrist (sensors/mocap) -> desired flange pose.
+    pub reference: ReferenceConfig,
+}
+
+impl Default for MinEffortConfig {
+    fn default() -> Self {
+        Self {
+            k_p: 100.0,
+            alpha: 100.0,
+            speed_fraction: 0.3,
+            payload: PayloadConfig::default(),
+            dt: 0.001,
+            reference: ReferenceConfig::default(),
+        }
+    }
+}
+
+impl Validate for MinEffortConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if !(self.k_p > 0.0 && self.k_p * self.dt < 2.0) {
+            return Err(Invalid::new("k_p", "need 0 < k_p dt < 2 for a stable step"));
+        }
+        if !(self.alpha >= 0.0 && self.alpha.is_finite()) {
+            return Err(Invalid::new("alpha", "must be >= 0"));
+        }
+        if !(self.speed_fraction > 0.0 && self.speed_fraction <= 1.0) {
+            return Err(Invalid::new("speed_fraction", "must be within 0..=1"));
+        }
+        common(&self.payload, &self.reference, self.dt)
+    }
+}
+
+impl MinEffortConfig {
+    /// The step's parameters for `model` (W from its torque limits).
+    pub fn params(&self, model: &teleimp_robot_model::LwrModel) -> MinEffortParams {
+        MinEffortParams {
+            k_p: self.k_p,
+            alpha: self.alpha,
+            speed_fraction: self.speed_fraction,
+            ..MinEffortParams::for_model(model)
+        }
+    }
+}
+
+/// Which controller cms-cds-solver runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    CmsCds,
+    CmsOnly,
+}
+
+/// The CMS-CDS solver's configuration (configs/solvers/cms_cds.toml).
+#[derive(Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CmsCdsConfig {
+    pub variant: Variant,
+    /// CLIK gain on the pose error and the stiffness-error gain K_ps, 1/s.
+    pub k_p: f64,
+    pub k_ps: f64,
+    /// Bounds of k_cms, Nm/rad.
+    pub k_min: f64,
+    pub k_max: f64,
+    /// The human stiffness used while no estimator publishes: 6x6 rows, SPD.
+    pub default_k_h: [[f64; 6]; 6],
+    pub payload: PayloadConfig,
+    pub dt: f64,
+    /// The operator's wrist (sensors/mocap) -> desired flange pose.
+    pub reference: ReferenceConfig,
+}
+
+impl Default for CmsCdsConfig {
+    fn default() -> Self {
+        Self {
+            variant: Variant::CmsCds,
+            k_p: 100.0,
+            k_ps: 20.0,
+            k_min: 10.0,
+            k_max: teleimp_fri::limits::JOINT_STIFFNESS,
+            default_k_h: crate::stiffness::DEFAULT_K_H,
+            payload: PayloadConfig::default(),
+            dt: 0.001,
+            reference: ReferenceConfig::default(),
+        }
+    }
+}
+
+impl Validate for CmsCdsConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if !(self.k_p > 0.0 && self.k_p * self.dt < 2.0) {
+            return Err(Invalid::new("k_p", "need 0 < k_p dt < 2"));
+        }
+        if !(self.k_ps >= 0.0 && self.k_ps * self.dt < 2.0) {
+            return Err(Invalid::new("k_ps", "need 0 <= k_ps dt < 2"));
+        }
+        let k_limit = teleimp_fri::limits::JOINT_STIFFNESS;
+        if !(self.k_min > 0.0 && self.k_min < self.k_max && self.k_max <= k_limit) {
+            return Err(Invalid::new(
+                "k_min",
+                "need 0 < k_min < k_max <= 5000 Nm/rad",
+            ));
+        }
+        if self.k_h().is_none() {
+            return Err(Invalid::new(
+                "default_k_h",
+                "must be symmetric positive definite",
+            ));
+        }
+        common(&self.payload, &self.reference, self.dt)
+    }
+}
+
+impl CmsCdsConfig {
+    /// The configured K_h, if symmetric positive definite.
+    pub fn k_h(&self) -> Option<M6> {
+        spd(self.default_k_h.as_flattened().try_into().ok()?)
+    }
+
+    /// The step's parameters.
+    pub fn params(&self) -> CmsCdsParams {
+        CmsCdsParams {
+            k_p: self.k_p,
+            k_ps: self.k_ps,
+            k_min: self.k_min,
+            k_max: self.k_max,
+            ..Default::default()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+    use teleimp_config::load_validated;
+
+    fn shipped(name: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs/solvers")
+            .join(name)
+    }
+
+    fn bad_file(tag: &str, text: &str) -> std::path::PathBuf {
+        let p = std::env::temp_dir().join(format!("teleimp-{tag}-{}.toml", std::process::id()));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn shipped_files_equal_the_validated_defaults() {
+        let me = load_validated::<MinEffortConfig>(Some(&shipped("min_effort.toml")), "x");
+        assert_eq!(me.unwrap(), MinEffortConfig::default());
+        let cc = load_validated::<CmsCdsConfig>(Some(&shipped("cms_cds.toml")), "x");
+        assert_eq!(cc.unwrap(), CmsCdsConfig::default());
+        MinEffortConfig::default().validate().unwrap();
+        CmsCdsConfig::default().validate().unwrap();
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let p = bad_file("min-effort", "k_p = 5000.0\n");
+        let e = load_validated::<MinEffortConfig>(Some(&p), "x").unwrap_err();
+        assert_eq!(e.key, "k_p");
+        std::fs::remove_file(&p).unwrap();
+        let row = |i: usize| {
+            let mut r = ["1.0"; 6].map(String::from);
+            r[(i + 1) % 6] = "9.0".into();
+            format!("[{}]", r.join(", "))
+        };
+        let rows: Vec<_> = (0..6).map(row).collect();
+        let p = bad_file("cms-cds", &format!("default_k_h = [{}]\n", rows.join(", ")));
+        let e = load_validated::<CmsCdsConfig>(Some(&p), "x").unwrap_err();
+        assert_eq!(e.key, "default_k_h");
+        std::fs::remove_file(&p).unwrap();
+        assert!(spd(&[f64::NAN; 36]).is_none());
+    }
+}

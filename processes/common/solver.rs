@@ -1,0 +1,254 @@
+//! The live shell both null-space solvers share (included by their mains with `#[path]`):
+//! a node woken by each robot/state that steps from the robot's last commanded joints
+//! (q_cmd, so both solvers propose next commands around the same point) toward the flange
+//! reference, and publishes a JointTarget with the state's origin_ns, when it was woken
+//! and its compute time. The reference is the operator's wrist from sensors/mocap
+//! (teleimp_control::reference, incremental from the moment command mode began) while
+//! motion capture runs, else the pose held since then. Nothing is published in monitor
+//! mode. A solver says only how it engages and how it steps ([`Solver`]).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use ipc_types::services::{ServiceSpec, MOCAP, ROBOT_STATE};
+use ipc_types::SolverCounters;
+use ipc_types::{fri_state, mocap_valid, monotonic_ns, JointTarget, MocapFrame, RobotState};
+use nalgebra::Isometry3;
+use serde::de::DeserializeOwned;
+use teleimp_control::reference::{ReferenceConfig, TeleopReference};
+use teleimp_control::V7;
+use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData, LwrModel, PayloadConfig};
+use teleimp_runtime::config::{self, Validate};
+use teleimp_runtime::node::{Error, Node};
+use teleimp_runtime::{Context, Polled, ProcessArgs, Publisher, Subscriber};
+
+/// The flags of a solver process.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// TOML configuration (configs/solvers/NAME.toml); built-in defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// What the shell needs from a solver's configuration.
+pub trait SolverConfig: DeserializeOwned + Default + Validate {
+    fn payload(&self) -> &PayloadConfig;
+    fn reference(&self) -> &ReferenceConfig;
+    /// The control period, s.
+    fn dt(&self) -> f64;
+}
+
+/// Both solvers' configurations, for any solver binary that includes this shell.
+macro_rules! solver_config {
+    ($($t:ty),*) => {$(
+        impl SolverConfig for $t {
+            fn payload(&self) -> &PayloadConfig {
+                &self.payload
+            }
+            fn reference(&self) -> &ReferenceConfig {
+                &self.reference
+            }
+            fn dt(&self) -> f64 {
+                self.dt
+            }
+        }
+    )*};
+}
+
+solver_config!(
+    teleimp_control::solver_config::MinEffortConfig,
+    teleimp_control::solver_config::CmsCdsConfig
+);
+
+/// One step's result, as the target carries it.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Step {
+    pub q: V7,
+    pub qdot: V7,
+    pub cost: f64,
+    pub k_cms: f64,
+    pub joint_stiffness: [f64; 7],
+    pub stiffness_error: f64,
+    /// A step with part of the controller frozen (near a singularity).
+    pub frozen: bool,
+}
+
+/// Where a step starts: the model and its data, the commanded joints q, the flange pose
+/// x_d to hold, the period dt.
+pub struct At<'a> {
+    pub model: &'a LwrModel,
+    pub data: &'a mut LwrData,
+    pub q: &'a V7,
+    pub x_d: &'a Isometry3<f64>,
+    pub dt: f64,
+}
+
+/// A null-space solver on the live loop.
+pub trait Solver: Sized {
+    const NAME: &'static str;
+    /// Where its targets go.
+    const OUTPUT: &'static ServiceSpec;
+    type Config: SolverConfig;
+
+    /// The solver for `model`, with any further inputs it reads opened on `ctx`.
+    fn new(ctx: &Context, cfg: &Self::Config, model: &LwrModel) -> Result<Self, Error>;
+    /// Called on every robot/state before anything else (e.g. to read the newest K_h).
+    fn update_inputs(&mut self) -> Result<(), Error> {
+        Ok(())
+    }
+    /// Command mode began at q: false if the solver cannot run there (tried again next
+    /// tick).
+    fn engage(&mut self, model: &LwrModel, data: &mut LwrData, q: &V7) -> bool;
+    /// Monitor mode.
+    fn disengage(&mut self) {}
+    /// One step from q toward the flange pose x_d over dt; None if there is none (skipped).
+    fn step(&mut self, at: At<'_>) -> Option<Step>;
+    /// A line for the start-up message, after the name.
+    fn describe(&self) -> String {
+        String::new()
+    }
+}
+
+/// [`Node`] of any [`Solver`].
+pub struct SolverNode<S: Solver> {
+    solver: S,
+    states: Subscriber<RobotState>,
+    targets: Publisher<JointTarget>,
+    mocap: Polled<MocapFrame>,
+    reference: TeleopReference,
+    model: LwrModel,
+    data: LwrData,
+    dt: f64,
+    /// The flange pose held since command mode began: the reference's anchor.
+    anchor: Option<Isometry3<f64>>,
+    woken_ns: u64,
+    ticks: u64,
+    counters: SolverCounters,
+}
+
+impl<S: Solver> Node for SolverNode<S> {
+    const NAME: &'static str = S::NAME;
+    type Args = Args;
+    type Counters = SolverCounters;
+    type Prepared = S::Config;
+
+    fn prepare(args: Args) -> Result<S::Config, Error> {
+        Ok(config::load_validated(args.config.as_deref(), S::NAME)?)
+    }
+
+    fn open(ctx: &Context, _: &ProcessArgs, cfg: S::Config) -> Result<Self, Error> {
+        let model = teleimp_robot_model::lwr4plus_with(cfg.payload().payload()?);
+        let solver = S::new(ctx, &cfg, &model)?;
+        println!("{}: {}waiting for robot/state", ctx.name, solver.describe());
+        Ok(Self {
+            states: ctx.subscriber(&ROBOT_STATE)?,
+            targets: ctx.publisher(S::OUTPUT)?,
+            mocap: ctx.polled(&MOCAP)?,
+            reference: TeleopReference::new(cfg.reference().registration().map_err(|(_, r)| r)?),
+            model,
+            data: LwrData::default(),
+            dt: cfg.dt(),
+            solver,
+            anchor: None,
+            woken_ns: 0,
+            ticks: 0,
+            counters: SolverCounters::default(),
+        })
+    }
+
+    fn wait(&mut self, max: Duration) -> Result<bool, Error> {
+        let woke = teleimp_runtime::wait_any_readable(&[self.states.raw_fd()], max)?;
+        self.woken_ns = monotonic_ns();
+        Ok(woke)
+    }
+
+    fn on_wake(&mut self) -> Result<(), Error> {
+        self.solver.update_inputs()?;
+        let Some(s) = self.states.latest()? else {
+            return Ok(());
+        };
+        self.ticks += 1;
+        if s.fri_state != fri_state::COMMAND {
+            self.anchor = None;
+            self.solver.disengage();
+            self.reference.disengage();
+            self.mocap.receive_all(|_| {})?;
+            return Ok(());
+        }
+        let q = V7::from(s.q_cmd);
+        let (lower, upper) = (self.model.lower_limits(), self.model.upper_limits());
+        if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
+            self.counters.skipped += 1;
+            return Ok(());
+        }
+        let (model, data) = (&self.model, &mut self.data);
+        if self.anchor.is_none() && self.solver.engage(model, data, &q) {
+            forward_kinematics(model, data, &q);
+            self.anchor = Some(frame_pose(model, data, model.tip));
+        }
+        let Some(anchor) = self.anchor else {
+            self.counters.skipped += 1;
+            return Ok(());
+        };
+        // The operator's reference while motion capture runs, else hold.
+        let reference = &mut self.reference;
+        self.mocap.receive_all(|f| {
+            reference.feed(
+                &f.wrist_pose,
+                f.valid_mask & mocap_valid::WRIST != 0,
+                &anchor,
+            );
+        })?;
+        let x_d = reference.current().unwrap_or(anchor);
+        let t0 = monotonic_ns();
+        let at = At {
+            model,
+            data,
+            q: &q,
+            x_d: &x_d,
+            dt: self.dt,
+        };
+        let step = self.solver.step(at);
+        let now = monotonic_ns();
+        let Some(step) = step else {
+            self.counters.skipped += 1;
+            return Ok(());
+        };
+        let mut t = JointTarget {
+            q: step.q.into(),
+            qdot: step.qdot.into(),
+            cost: step.cost,
+            compute_ns: now - t0,
+            k_cms: step.k_cms,
+            joint_stiffness: step.joint_stiffness,
+            stiffness_error: step.stiffness_error,
+            woken_ns: self.woken_ns,
+            ..Default::default()
+        };
+        t.header.stamp_ns = now;
+        t.header.origin_ns = s.header.origin_ns;
+        self.targets.publish(t, true)?;
+        let c = &mut self.counters;
+        c.steps += 1;
+        c.frozen += step.frozen as u64;
+        c.compute_ns_last = now - t0;
+        c.compute_ns_max = c.compute_ns_max.max(now - t0);
+        Ok(())
+    }
+
+    fn after(&mut self) -> Result<(), Error> {
+        Ok(self.targets.maintain()?)
+    }
+
+    fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    fn counters(&self) -> SolverCounters {
+        self.counters
+    }
+
+    fn summary(&self) -> String {
+        format!("stopped after {} targets", self.counters.steps)
+    }
+}
