@@ -196,7 +196,8 @@ fn run(sup: &mut Sup, ports: &Ports, req: &ControlRequest, tl: &mut Timeline) ->
     let pid = candidate.id() as u64;
     let started = Instant::now();
     tl.at(&format!(
-        "standby start: {name} instance {instance}, pid {pid} ({} {}); running: instance {old_instance}, pid {old_pid}",
+        "standby start: {name} instance {instance}, pid {pid} ({} {}); running: instance \
+             {old_instance}, pid {old_pid}",
         binary.display(),
         args.join(" ")
     ));
@@ -241,7 +242,10 @@ fn run(sup: &mut Sup, ports: &Ports, req: &ControlRequest, tl: &mut Timeline) ->
     ));
     crate::supervisor::note(
         &log,
-        &format!("swap: instance {old_instance} (pid {old_pid}) replaced by instance {instance} (pid {pid})"),
+        &format!(
+            "swap: instance {old_instance} (pid {old_pid}) replaced by instance {instance} \
+             (pid {pid})"
+        ),
     );
     tl.at(&format!(
         "swap done: {name} is instance {instance} (pid {pid})"
@@ -284,48 +288,49 @@ impl Attempt<'_> {
         let (mut heard, mut matched) = (false, false);
         let mut failure: Option<String> = None;
         let ready = sup.wait_for(ports, ws, timeout, |sup| {
-        if let Some(status) = candidate.try_wait()? {
-            let log = &sup.slots[slot].log;
-            failure = Some(format!(
-                "the candidate {} during warm-up; its log {}:\n    {}",
-                describe(&status),
-                log.display(),
-                log_tail(log, 4)
-            ));
-            return Ok(true);
-        }
-        if sup.slots[slot].pid() != old_pid {
-            failure = Some("the running instance ended during the swap".into());
-            return Ok(true);
-        }
-        if !heard {
-            if let Some((hb, _)) = sup.seen.get(&pid) {
-                heard = true;
-                tl.at(&format!(
-                    "first heartbeat of the candidate ({})",
-                    process_state::name(hb.state)
+            if let Some(status) = candidate.try_wait()? {
+                let log = &sup.slots[slot].log;
+                failure = Some(format!(
+                    "the candidate {} during warm-up; its log {}:\n    {}",
+                    describe(&status),
+                    log.display(),
+                    log_tail(log, 4)
                 ));
+                return Ok(true);
             }
-        }
-        streams.drain(instance)?;
-        for rel in streams.matches() {
-            if !matched {
-                matched = true;
-                tl.at(&format!(
-                    "warm-up: first estimate matched with the running one (rel. difference {rel:.2e})"
-                ));
+            if sup.slots[slot].pid() != old_pid {
+                failure = Some("the running instance ended during the swap".into());
+                return Ok(true);
             }
-            last_rel = rel;
-            if rel <= tolerance {
-                in_a_row += 1;
-                worst_in_run = worst_in_run.max(rel);
-            } else {
-                in_a_row = 0;
-                worst_in_run = 0.0;
+            if !heard {
+                if let Some((hb, _)) = sup.seen.get(&pid) {
+                    heard = true;
+                    tl.at(&format!(
+                        "first heartbeat of the candidate ({})",
+                        process_state::name(hb.state)
+                    ));
+                }
             }
-        }
-        Ok(in_a_row >= WARM_MATCHES)
-    })?;
+            streams.drain(instance)?;
+            for rel in streams.matches() {
+                if !matched {
+                    matched = true;
+                    tl.at(&format!(
+                        "warm-up: first estimate matched with the running one (rel. difference \
+                     {rel:.2e})"
+                    ));
+                }
+                last_rel = rel;
+                if rel <= tolerance {
+                    in_a_row += 1;
+                    worst_in_run = worst_in_run.max(rel);
+                } else {
+                    in_a_row = 0;
+                    worst_in_run = 0.0;
+                }
+            }
+            Ok(in_a_row >= WARM_MATCHES)
+        })?;
         if let Some(f) = failure {
             return Err(f.into());
         }
@@ -346,8 +351,9 @@ impl Attempt<'_> {
             .into());
         }
         tl.at(&format!(
-        "warm-up done: {WARM_MATCHES} estimates in a row within {tolerance:.1e} (worst {worst_in_run:.2e})"
-    ));
+            "warm-up done: {WARM_MATCHES} estimates in a row within {tolerance:.1e} (worst \
+             {worst_in_run:.2e})"
+        ));
         Ok(())
     }
 
