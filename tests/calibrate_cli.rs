@@ -131,7 +131,8 @@ fn simulated_calibration_predicts_the_task_within_5_percent_and_is_the_committed
     }
     let (rf, rs) = (100.0 * (ef / nf).sqrt(), 100.0 * (es / ns).sqrt());
     println!(
-        "peg-in-hole task, 19 s: force {rf:.2} % RMS, sigma {rs:.2} % RMS (command's held-out: {force:.2} %, {sigma:.2} %)"
+        "peg-in-hole task, 19 s: force {rf:.2} % RMS, sigma {rs:.2} % RMS (command's held-out: \
+         {force:.2} %, {sigma:.2} %)"
     );
     assert!(rf < 5.0 && rs < 5.0, "force {rf} %, sigma {rs} %");
     assert!(force < 5.0 && sigma < 5.0);

@@ -19,7 +19,8 @@ fn the_estimator_runs_at_1_khz_on_every_emg_sample() {
     std::fs::write(
         &graph,
         format!(
-            "[[process]]\nname = \"emg-acquisition\"\nbinary = \"{}\"\n\n[[process]]\nname = \"stiffness-estimator\"\nbinary = \"{}\"\nargs = [\"--instance\", \"7\"]\n",
+            "[[process]]\nname = \"emg-acquisition\"\nbinary = \"{}\"\n\n[[process]]\nname = \
+             \"stiffness-estimator\"\nbinary = \"{}\"\nargs = [\"--instance\", \"7\"]\n",
             env!("CARGO_BIN_EXE_emg-acquisition"),
             env!("CARGO_BIN_EXE_stiffness-estimator")
         ),
@@ -55,7 +56,8 @@ fn the_estimator_runs_at_1_khz_on_every_emg_sample() {
     let h = obs.fresh("stiffness-estimator");
     let a = obs.fresh("emg-acquisition");
     println!(
-        "2 s: {n_emg} EMG samples, {n_est} estimates ({matched} with a known EMG origin), estimator rate {:.0} Hz, gaps {}, acquisition late {}",
+        "2 s: {n_emg} EMG samples, {n_est} estimates ({matched} with a known EMG origin), \
+         estimator rate {:.0} Hz, gaps {}, acquisition late {}",
         h.rate_hz,
         h.counters_as::<ipc_types::EstimatorCounters>().gaps,
         a.counters_as::<ipc_types::AcquisitionCounters>().late
@@ -142,7 +144,8 @@ fn the_live_estimate_tracks_the_operators_true_stiffness() {
     }
     let (rms_sigma, rms_k) = ((e_sigma / n_sigma).sqrt(), (e_k / n_k).sqrt());
     println!(
-        "live estimate vs truth over {used} estimates (script 4.0-6.5 s): sigma {:.2} % RMS, K_h {:.2} % RMS",
+        "live estimate vs truth over {used} estimates (script 4.0-6.5 s): sigma {:.2} % RMS, \
+         K_h {:.2} % RMS",
         rms_sigma * 100.0,
         rms_k * 100.0
     );

@@ -35,7 +35,8 @@ fn up_fails(text: &str, tag: &str) -> String {
 #[test]
 fn unknown_key_is_named() {
     let text = format!(
-        "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\n\n[[process]]\nname = \"robot-sim\"\nbinary = \"{ROBOT_SIM}\"\nrestrat = \"always\"\n"
+        "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\n\n[[process]]\nname = \
+         \"robot-sim\"\nbinary = \"{ROBOT_SIM}\"\nrestrat = \"always\"\n"
     );
     let e = up_fails(&text, "key");
     assert!(
@@ -47,7 +48,8 @@ fn unknown_key_is_named() {
 #[test]
 fn missing_binary_is_named() {
     let text = format!(
-        "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\n\n[[process]]\nname = \"robot-sim\"\nbinary = \"robot-sim-that-does-not-exist\"\n"
+        "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\n\n[[process]]\nname = \
+         \"robot-sim\"\nbinary = \"robot-sim-that-does-not-exist\"\n"
     );
     let e = up_fails(&text, "bin");
     assert!(e.contains("key 'process[1].binary'"), "{e}");
@@ -57,7 +59,10 @@ fn missing_binary_is_named() {
 #[test]
 fn bad_value_and_syntax_are_named() {
     let e = up_fails(
-        &format!("[graph]\nstartup_timeout_s = -1.0\n[[process]]\nname = \"a\"\nbinary = \"{FRI_BRIDGE}\"\n"),
+        &format!(
+            "[graph]\nstartup_timeout_s = -1.0\n[[process]]\nname = \"a\"\nbinary = \
+         \"{FRI_BRIDGE}\"\n"
+        ),
         "val",
     );
     assert!(e.contains("key 'graph.startup_timeout_s'"), "{e}");
@@ -79,7 +84,8 @@ fn a_process_that_dies_at_start_stops_the_graph() {
         &graph,
         format!(
             "[[process]]\nname = \"fri-bridge\"\nbinary = \"{FRI_BRIDGE}\"\nargs = [\"--bind\", \"127.0.0.1:{port}\"]\n\n\
-             [[process]]\nname = \"robot-sim\"\nbinary = \"{ROBOT_SIM}\"\nargs = [\"--config\", \"sim.toml\"]\n"
+             [[process]]\nname = \"robot-sim\"\nbinary = \"{ROBOT_SIM}\"\nargs = [\"--config\", \
+              \"sim.toml\"]\n"
         ),
     )
     .unwrap();

@@ -278,7 +278,8 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
             .counters_as::<ipc_types::RobotSimCounters>()
             .drops_to_monitor;
     println!(
-        "robot-sim over the 20 swaps ({:.2} s): {late} late, {missing} missing answers, {drops} drops to monitor mode",
+        "robot-sim over the 20 swaps ({:.2} s): {late} late, {missing} missing answers, {drops} \
+         drops to monitor mode",
         (robot_after.header.stamp_ns - robot_before.header.stamp_ns) as f64 * 1e-9
     );
     // What the operator feels: the robot stays in command mode through every swap.

@@ -59,9 +59,15 @@ fn a_stalled_bridge_is_a_drop_to_monitor_mode_at_its_time_in_latency_and_status(
     let prefix = g.prefix.clone();
     let (stopped_at, r) = latency_around_a_stall(&mut g, "fri-bridge");
     println!(
-        "bridge stopped 30 ms at +{stopped_at:.3} s: latency says drops {}, late {}, missing {}, overruns {}, drop times {}; p50 {} us, p99.9 {} us",
-        r["drops_to_monitor"], r["late"], r["missing"], r["overruns"],
-        r["robot"]["drop_times_s"], r["p50_us"], r["p99_9_us"]
+        "bridge stopped 30 ms at +{stopped_at:.3} s: latency says drops {}, late {}, missing \
+         {}, overruns {}, drop times {}; p50 {} us, p99.9 {} us",
+        r["drops_to_monitor"],
+        r["late"],
+        r["missing"],
+        r["overruns"],
+        r["robot"]["drop_times_s"],
+        r["p50_us"],
+        r["p99_9_us"]
     );
     assert!(count(&r, "drops_to_monitor") >= 1, "{r}");
     // 30 cycles went unanswered in time: each is a late or a missing answer.
@@ -154,12 +160,15 @@ fn without_the_right_to_real_time_the_graph_runs_and_says_so_once_per_process() 
     let text = default
         .replace(
             r#"args = ["--control-mode", "joint-impedance"]"#,
-            &format!(r#"args = ["--control-mode", "joint-impedance", "--bind", "127.0.0.1:{port}"]"#),
+            &format!(
+                r#"args = ["--control-mode", "joint-impedance", "--bind", "127.0.0.1:{port}"]"#
+            ),
         )
         .replace(
             "name = \"robot-sim\"\n",
             &format!(
-                "name = \"robot-sim\"\nargs = [\"--remote\", \"127.0.0.1:{port}\", \"--netft-port\", \"{netft_port}\"]\n"
+                "name = \"robot-sim\"\nargs = [\"--remote\", \"127.0.0.1:{port}\", \
+                 \"--netft-port\", \"{netft_port}\"]\n"
             ),
         )
         .replace("127.0.0.1:49152", &format!("127.0.0.1:{netft_port}"));

@@ -219,7 +219,10 @@ fn the_recorder_in_the_graph_keeps_every_sample_the_publishers_sent() {
         rate(&s, "sensors/ft"),
         rate(&s, "robot/state"),
     );
-    println!("rates by sample stamps: emg {emg:.1} Hz, mocap {mocap:.1} Hz, ft {ft:.1} Hz, robot/state {robot:.1} Hz");
+    println!(
+        "rates by sample stamps: emg {emg:.1} Hz, mocap {mocap:.1} Hz, ft {ft:.1} Hz, \
+     robot/state {robot:.1} Hz"
+    );
     // The acquisitions stamp their samples on their own period grid; robot/state is
     // stamped on receipt of robot-sim's datagrams (about 1 kHz on a busy machine).
     assert!((emg - 2000.0).abs() < 2.0, "{emg}");

@@ -97,7 +97,8 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     }
     let sim = obs.fresh("robot-sim");
     println!(
-        "{ticks} ticks, {missed} with a solver late; C_g {:.5} -> {:.5}; k_cms {:.1}; {stiffness_matches} commands carried K_c",
+        "{ticks} ticks, {missed} with a solver late; C_g {:.5} -> {:.5}; k_cms {:.1}; \
+         {stiffness_matches} commands carried K_c",
         costs.first().unwrap(),
         costs.last().unwrap(),
         last_cms.unwrap().k_cms

@@ -61,7 +61,8 @@ impl Netft {
     pub fn check(args: &NetftArgs) -> Result<(), Box<dyn std::error::Error>> {
         if !args.netft_addr.ip().is_loopback() && !args.allow_remote {
             return Err(format!(
-                "--netft-addr {} is not a loopback address (add --allow-remote for a sensor on the network)",
+                "--netft-addr {} is not a loopback address (add --allow-remote for a sensor on \
+                 the network)",
                 args.netft_addr
             )
             .into());
@@ -173,7 +174,8 @@ impl Netft {
                         self.flagged += 1;
                         if !std::mem::replace(&mut self.reported[4], true) {
                             println!(
-                                "{}: record {} has status 0x{:08x} (such records are used and counted)",
+                                "{}: record {} has status 0x{:08x} (such records are used and \
+                                 counted)",
                                 self.name, r.record.rdt_sequence, r.record.status
                             );
                         }
@@ -191,7 +193,8 @@ impl Netft {
                     }
                     if !std::mem::replace(&mut self.reported[kind], true) {
                         eprintln!(
-                            "{}: refused a {n}-byte datagram from {from}: {refusal} (further ones are counted, not shown)",
+                            "{}: refused a {n}-byte datagram from {from}: {refusal} (further \
+                             ones are counted, not shown)",
                             self.name
                         );
                     }

@@ -393,7 +393,8 @@ impl NetftEndpoint {
         let addr = SocketAddr::new(cfg.address, port);
         let socket = UdpSocket::bind(addr).map_err(|e| {
             format!(
-                "cannot serve the Net F/T sensor on {addr}: {e} (--netft-port chooses another port, 0 disables it)"
+                "cannot serve the Net F/T sensor on {addr}: {e} (--netft-port chooses another \
+                 port, 0 disables it)"
             )
         })?;
         socket.set_nonblocking(true)?;
@@ -510,7 +511,8 @@ fn close_cycle(
             )
         }
         Transition::DroppedToMonitor(quality) => println!(
-            "{name}: quality {quality:?}, robot stopped, monitor mode ({} missing, {} late answers so far)",
+            "{name}: quality {quality:?}, robot stopped, monitor mode ({} missing, {} late \
+             answers so far)",
             c.missing(),
             c.late
         ),
@@ -727,8 +729,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     }
     let c = robot.session().counters();
     println!(
-        "{name}: stopped after {} measurements: {} answered in time, {} late, {} missing, {} bad, {} overruns, {} drops to monitor mode",
-        c.measurements, c.answers_ok, c.late, c.missing(), c.bad_answers, totals.overruns, totals.drops_to_monitor
+        "{name}: stopped after {} measurements: {} answered in time, {} late, {} missing, {} \
+         bad, {} overruns, {} drops to monitor mode",
+        c.measurements,
+        c.answers_ok,
+        c.late,
+        c.missing(),
+        c.bad_answers,
+        totals.overruns,
+        totals.drops_to_monitor
     );
     if let Some(ft) = &netft {
         println!(

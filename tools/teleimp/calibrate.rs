@@ -694,7 +694,8 @@ fn print_report(a: &CalibrateArgs, c: &Calibration) {
     println!("operator '{}': sessions {}", a.name, r.sessions.join(", "));
     let span = |s: &Session| s.t_last - s.t_first.unwrap_or(s.t_last);
     println!(
-        "  {:.1} s maximum contraction, {:.1} s pushes, {:.1} s co-contraction trials at {} Hz (first {WARMUP_S} s of each is warm-up)",
+        "  {:.1} s maximum contraction, {:.1} s pushes, {:.1} s co-contraction trials at {} Hz \
+         (first {WARMUP_S} s of each is warm-up)",
         span(&sessions[0]),
         span(&sessions[1]),
         span(&sessions[2]),
@@ -703,8 +704,14 @@ fn print_report(a: &CalibrateArgs, c: &Calibration) {
     let mvc: Vec<String> = fit.mvc.iter().map(|m| format!("{m:.4}")).collect();
     println!("  MVC (envelope units): {}", mvc.join(" "));
     println!(
-        "  T_F fit: {} samples, RMS residual {:.3} N = {:.2} % of the RMS force {:.2} N; cond(P P^T) = {:.3e} (ridge {:e})",
-        r.force_samples, r.force_rms_n, r.force_rms_percent, fit.rms_force_n, r.ppt_condition, a.ridge
+        "  T_F fit: {} samples, RMS residual {:.3} N = {:.2} % of the RMS force {:.2} N; cond(P \
+         P^T) = {:.3e} (ridge {:e})",
+        r.force_samples,
+        r.force_rms_n,
+        r.force_rms_percent,
+        fit.rms_force_n,
+        r.ppt_condition,
+        a.ridge
     );
     println!(
         "  sigma fit: {} trials, RMS residual {:.2} N/m = {:.2} % of the RMS sigma {:.1} N/m",
@@ -712,11 +719,13 @@ fn print_report(a: &CalibrateArgs, c: &Calibration) {
     );
     if let Some((seed, e)) = c.held_out {
         println!(
-            "  held-out (fresh simulated session, seed {seed}), model vs the operator's truth on the same envelopes: force {:.2} % RMS, sigma {:.2} % RMS",
+            "  held-out (fresh simulated session, seed {seed}), model vs the operator's truth \
+             on the same envelopes: force {:.2} % RMS, sigma {:.2} % RMS",
             e[0], e[1]
         );
         println!(
-            "  for scale, the envelope chain itself (truth on the envelopes vs on the true activations): force {:.2} % RMS, sigma {:.2} % RMS",
+            "  for scale, the envelope chain itself (truth on the envelopes vs on the true \
+             activations): force {:.2} % RMS, sigma {:.2} % RMS",
             e[2], e[3]
         );
     }

@@ -263,10 +263,18 @@ pub fn run(e: Experiment) -> Result<(), Box<dyn std::error::Error>> {
                     r.posture_c.map(|v| (v * 1e4).round() / 1e4)
                 );
                 println!(
-                    "  stiffness error norm: CMS only {:.4} (k_cms {:.1} Nm/rad), CMS + CDS {:.4} (k_cms {:.1}): {:.1} % less (paper: 11.2 %)",
-                    r.error_cms_only, r.k_cms_only, r.error_cms_cds, r.k_cms_cds, r.reduction_percent
+                    "  stiffness error norm: CMS only {:.4} (k_cms {:.1} Nm/rad), CMS + CDS \
+                     {:.4} (k_cms {:.1}): {:.1} % less (paper: 11.2 %)",
+                    r.error_cms_only,
+                    r.k_cms_only,
+                    r.error_cms_cds,
+                    r.k_cms_cds,
+                    r.reduction_percent
                 );
-                println!("  (norm of vect(K_h - K_real) with blocks weighted 1/1000 m/N, 1/100, 1/20 rad/Nm)");
+                println!(
+                    "  (norm of vect(K_h - K_real) with blocks weighted 1/1000 m/N, 1/100, \
+                 1/20 rad/Nm)"
+                );
                 println!(
                     "  flange drift at most {:.2e} m, {:.2e} rad; CDS frozen in {} steps",
                     r.flange_drift_m, r.flange_drift_rad, r.frozen_steps

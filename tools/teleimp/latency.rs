@@ -346,7 +346,8 @@ pub fn latency(prefix: &str, args: &LatencyArgs) -> Result<(), Box<dyn std::erro
     let (window, baseline) = crate::with_node("latency", prefix, |ctx| collect(ctx, prefix, args))?;
     if window.loops.is_empty() {
         return Err(format!(
-            "no trace/loop sample of graph '{prefix}' in {} s: is fri-bridge running and a robot sending?",
+            "no trace/loop sample of graph '{prefix}' in {} s: is fri-bridge running and a \
+             robot sending?",
             args.seconds
         )
         .into());
@@ -485,7 +486,8 @@ fn print_report(r: &Report) {
         row(&format!("{name} compute (JointTarget.compute_ns)"), s);
     }
     println!(
-        "deadline misses (a solver's target not in time for the answer): {} of {} ticks; stale measurements skipped: {}; trace samples lost: {}",
+        "deadline misses (a solver's target not in time for the answer): {} of {} ticks; stale \
+         measurements skipped: {}; trace samples lost: {}",
         r.deadline_misses, r.ticks, r.stale_skipped, r.trace_samples_lost
     );
     match &r.robot {
@@ -493,10 +495,15 @@ fn print_report(r: &Report) {
             println!("robot-sim (its own view, trace/robot): {} cycles", v.cycles);
             row("answer round trip (kernel stamps)", &v.round_trip);
             println!(
-                "  late answers {}, missing answers {}, robot-sim overruns {} (its own host stalling, not charged to the remote)",
+                "  late answers {}, missing answers {}, robot-sim overruns {} (its own host \
+                 stalling, not charged to the remote)",
                 v.late, v.missing, v.overruns
             );
-            let times: Vec<String> = v.drop_times_s.iter().map(|t| format!("+{t:.3} s")).collect();
+            let times: Vec<String> = v
+                .drop_times_s
+                .iter()
+                .map(|t| format!("+{t:.3} s"))
+                .collect();
             println!(
                 "  quality changes {}, drops to monitor mode {}{}",
                 v.quality_changes,
@@ -509,7 +516,8 @@ fn print_report(r: &Report) {
             );
         }
         None => println!(
-            "robot: no trace/robot (a real robot?): late {}, missing {} from robot-sim heartbeats if any",
+            "robot: no trace/robot (a real robot?): late {}, missing {} from robot-sim \
+             heartbeats if any",
             r.late, r.missing
         ),
     }

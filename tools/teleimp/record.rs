@@ -381,7 +381,8 @@ fn record(args: RecordArgs, prefix: &str) -> Result<(), Error> {
             );
         }
         println!(
-            "{}: recording {} services of graph '{prefix}' into {} (flush every {} s, drain every {} ms)",
+            "{}: recording {} services of graph '{prefix}' into {} (flush every {} s, drain \
+             every {} ms)",
             args.name,
             taps.len(),
             out.display(),
@@ -749,7 +750,9 @@ fn metadata_records(
         ("started_unix_ns", unix_ns.to_string()),
         (
             "clock",
-            "CLOCK_MONOTONIC ns; log_time = receive time at the recorder, publish_time = the sample's stamp_ns".into(),
+            "CLOCK_MONOTONIC ns; log_time = receive time at the recorder, publish_time = the \
+             sample's stamp_ns"
+                .into(),
         ),
     ]);
 

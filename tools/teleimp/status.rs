@@ -26,7 +26,8 @@ pub fn status(prefix: &str) -> Result<(), Box<dyn std::error::Error>> {
         Some(resp) => resp.processes[..resp.n_processes as usize].to_vec(),
         None if heard.is_empty() => {
             return Err(format!(
-                "no supervisor of graph '{prefix}' answered and no process sent a heartbeat within 300 ms"
+                "no supervisor of graph '{prefix}' answered and no process sent a heartbeat \
+                 within 300 ms"
             )
             .into())
         }

@@ -402,7 +402,8 @@ impl fmt::Display for FriError {
             }
             FriError::UnsupportedFlags { flags } => write!(
                 f,
-                "command cmdFlags 0x{flags:04X} has unsupported bits 0x{:04X} (supported mask 0x{:04X})",
+                "command cmdFlags 0x{flags:04X} has unsupported bits 0x{:04X} (supported mask \
+                 0x{:04X})",
                 flags & !flags::SUPPORTED,
                 flags::SUPPORTED
             )?,

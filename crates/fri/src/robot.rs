@@ -54,7 +54,8 @@ impl QualityThresholds {
             && self.bad_max_misses < self.window)
         {
             return Err(format!(
-                "need perfect_max_misses <= ok_max_misses <= bad_max_misses < window, got {} {} {} {}",
+                "need perfect_max_misses <= ok_max_misses <= bad_max_misses < window, got {} {} \
+                 {} {}",
                 self.perfect_max_misses, self.ok_max_misses, self.bad_max_misses, self.window
             ));
         }

@@ -17,7 +17,8 @@ impl Selection {
                 .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '/' | '_' | '-' | '*')))
             {
                 return Err(format!(
-                    "service pattern '{p}' contains '{c}'; use letters, digits, '/', '_', '-' and '*'"
+                    "service pattern '{p}' contains '{c}'; use letters, digits, '/', '_', '-' \
+                     and '*'"
                 ));
             }
         }

@@ -133,8 +133,9 @@ impl<const N: usize> Model<N> {
             match j.joint_type {
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                     let axis = Vector3::from(j.axis.xyz.0);
-                    let axis = Unit::try_new(axis, 1e-9)
-                        .ok_or_else(|| unsupported(format!("joint '{}' has a zero axis", j.name)))?;
+                    let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| {
+                        unsupported(format!("joint '{}' has a zero axis", j.name))
+                    })?;
                     let (lower, upper) = if j.joint_type == urdf_rs::JointType::Continuous {
                         (f64::NEG_INFINITY, f64::INFINITY)
                     } else {
@@ -152,8 +153,16 @@ impl<const N: usize> Model<N> {
                         axis,
                         lower,
                         upper,
-                        velocity: if j.limit.velocity > 0.0 { j.limit.velocity } else { f64::INFINITY },
-                        effort: if j.limit.effort > 0.0 { j.limit.effort } else { f64::INFINITY },
+                        velocity: if j.limit.velocity > 0.0 {
+                            j.limit.velocity
+                        } else {
+                            f64::INFINITY
+                        },
+                        effort: if j.limit.effort > 0.0 {
+                            j.limit.effort
+                        } else {
+                            f64::INFINITY
+                        },
                         body: body(child),
                     });
                     offset = Isometry3::identity();
@@ -168,7 +177,8 @@ impl<const N: usize> Model<N> {
                 }
                 ref other => {
                     return Err(unsupported(format!(
-                        "joint '{}' is {other:?}; only revolute, continuous and fixed joints are modelled",
+                        "joint '{}' is {other:?}; only revolute, continuous and fixed joints \
+                         are modelled",
                         j.name
                     )))
                 }

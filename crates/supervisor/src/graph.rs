@@ -319,7 +319,8 @@ pub fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, String> {
         searched.push(d.display().to_string());
     }
     Err(format!(
-        "program '{binary}' not found next to teleimp or on PATH (build it with `cargo build --release`); searched {}",
+        "program '{binary}' not found next to teleimp or on PATH (build it with `cargo build \
+         --release`); searched {}",
         searched.first().map(String::as_str).unwrap_or("nothing")
     ))
 }
