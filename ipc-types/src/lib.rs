@@ -425,33 +425,25 @@ macro_rules! heartbeat_counters {
             }
 
             impl $name {
-                /// The value of [`Heartbeat::kind`] for these counters.
-                pub const KIND: u64 = $kind;
                 /// The field names, in wire order.
                 pub const NAMES: &'static [&'static str] = &[$(stringify!($field)),*];
-
-                pub fn to_array(&self) -> [u64; HEARTBEAT_COUNTERS] {
-                    let values = [$(self.$field),*];
-                    let mut a = [0; HEARTBEAT_COUNTERS];
-                    a[..values.len()].copy_from_slice(&values);
-                    a
-                }
-
-                pub fn from_array(a: &[u64; HEARTBEAT_COUNTERS]) -> Self {
-                    let mut it = a.iter().copied();
-                    Self { $( $field: it.next().unwrap_or(0), )* }
-                }
             }
 
             const _: () = assert!($name::NAMES.len() <= HEARTBEAT_COUNTERS);
 
             impl HeartbeatCounters for $name {
                 const KIND: u64 = $kind;
+
                 fn to_array(&self) -> [u64; HEARTBEAT_COUNTERS] {
-                    $name::to_array(self)
+                    let values = [$(self.$field),*];
+                    let mut a = [0; HEARTBEAT_COUNTERS];
+                    a[..values.len()].copy_from_slice(&values);
+                    a
                 }
+
                 fn from_array(a: &[u64; HEARTBEAT_COUNTERS]) -> Self {
-                    $name::from_array(a)
+                    let mut it = a.iter().copied();
+                    Self { $( $field: it.next().unwrap_or(0), )* }
                 }
             }
         )*

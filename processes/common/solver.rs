@@ -117,6 +117,8 @@ pub struct SolverNode<S: Solver> {
     mocap: Polled<MocapFrame>,
     reference: TeleopReference,
     model: LwrModel,
+    /// The model's joint position limits, lower and upper.
+    limits: (V7, V7),
     data: LwrData,
     dt: f64,
     /// The flange pose held since command mode began: the reference's anchor.
@@ -145,6 +147,7 @@ impl<S: Solver> Node for SolverNode<S> {
             targets: ctx.publisher(S::OUTPUT)?,
             mocap: ctx.polled(&MOCAP)?,
             reference: TeleopReference::new(cfg.reference().registration().map_err(|(_, r)| r)?),
+            limits: (model.lower_limits(), model.upper_limits()),
             model,
             data: LwrData::default(),
             dt: cfg.dt(),
@@ -176,7 +179,7 @@ impl<S: Solver> Node for SolverNode<S> {
             return Ok(());
         }
         let q = V7::from(s.q_cmd);
-        let (lower, upper) = (self.model.lower_limits(), self.model.upper_limits());
+        let (lower, upper) = &self.limits;
         if !(0..7).all(|i| q[i].is_finite() && q[i] >= lower[i] && q[i] <= upper[i]) {
             self.counters.skipped += 1;
             return Ok(());

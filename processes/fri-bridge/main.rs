@@ -93,11 +93,6 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(c) = args.controller {
         cfg.controller = c;
-        if c == Controller::Cartesian && cfg.control_mode != Mode::JointImpedance {
-            return Err("--controller cartesian runs in joint impedance mode: add \
-                        --control-mode joint-impedance"
-                .into());
-        }
     }
     let (bind, this_tick) = (cfg.bind, cfg.targets == Targets::ThisTick);
     let (budget_ns, mode, damping) = (
@@ -105,7 +100,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         cfg.control_mode.fri(),
         cfg.joint_damping,
     );
-    let mut remote = Remote::new(cfg).map_err(|e| format!("options: {}: {}", e.key, e.reason))?;
+    // The configuration again, with the command line's overrides.
+    let mut remote = Remote::new(cfg)
+        .map_err(|e| format!("configuration and options: key '{}': {}", e.key, e.reason))?;
     let (ctx, mut heartbeat) = args.common.start("fri-bridge")?;
     let name = ctx.name.clone();
     let state_pub = ctx.publisher::<RobotState>(&ROBOT_STATE)?;
@@ -208,7 +205,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         // this-tick waits for the targets within the budget; previous-tick reads them once.
         let deadline = if this_tick { recv_ns + budget_ns } else { 0 };
         let running: [bool; 2] = core::array::from_fn(|i| asked && solvers_running[i]);
-        loop {
+        let (used, missed) = loop {
             for (i, (t, rx_ns)) in targets.iter_mut().zip(&mut target_rx_ns).enumerate() {
                 if let Some(new) = solvers.latest(i)? {
                     if teleimp_bridge::computed_from(&new, wanted) {
@@ -217,14 +214,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     *t = Some(new);
                 }
             }
-            let (_, missed) = select_targets(&targets, wanted, running);
+            let selected = select_targets(&targets, wanted, running);
             let now = monotonic_ns();
-            if missed == 0 || now >= deadline {
-                break;
+            if selected.1 == 0 || now >= deadline {
+                break selected;
             }
             teleimp_runtime::wait_any_readable(&solver_fds, Duration::from_nanos(deadline - now))?;
-        }
-        let (used, missed) = select_targets(&targets, wanted, running);
+        };
         if missed != 0 {
             counters.deadline_misses += 1;
         }

@@ -221,7 +221,7 @@ impl Validate for Config {
             return Err(Invalid::new(
                 "controller",
                 "the cartesian controller runs in joint impedance mode (control_mode = \
-                 \"joint-impedance\")",
+                 \"joint-impedance\", or --control-mode joint-impedance)",
             ));
         }
         self.switch.validate().map_err(|e| e.within("switch"))?;
