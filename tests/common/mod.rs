@@ -128,6 +128,7 @@ binary = "{FRI_BRIDGE}"
 args = ["--bind", "127.0.0.1:{port}", "--control-mode", "joint-impedance"]
 priority = 70
 cpus = [1]
+cpu_dma_latency_us = 0
 critical = true
 stop_last = true
 
@@ -151,6 +152,7 @@ binary = "{ROBOT_SIM}"
 args = ["--remote", "127.0.0.1:{port}", "--netft-port", "0"]
 priority = 80
 cpus = [1]
+cpu_dma_latency_us = 0
 after = ["fri-bridge"]
 critical = true
 "#

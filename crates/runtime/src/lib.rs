@@ -62,6 +62,10 @@ pub struct ProcessArgs {
     /// Lock all memory (mlockall) to avoid page faults in the loop, if permitted.
     #[arg(long)]
     pub mlockall: bool,
+    /// Keep every CPU out of idle states slower than this to wake up (microseconds; 0 =
+    /// never halt), through /dev/cpu_dma_latency while the process runs, if permitted.
+    #[arg(long)]
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 /// The flags of an acquisition process's `replay` source (flattened next to its
@@ -105,6 +109,7 @@ impl ProcessArgs {
             priority: self.rt_priority,
             cpus: self.cpus.clone(),
             mlockall: self.mlockall,
+            cpu_dma_latency_us: self.cpu_dma_latency_us,
         }
     }
 }

@@ -10,6 +10,9 @@ pub struct Settings {
     pub cpus: Vec<usize>,
     /// mlockall(MCL_CURRENT | MCL_FUTURE).
     pub mlockall: bool,
+    /// A PM QoS request on /dev/cpu_dma_latency: no CPU enters an idle state whose
+    /// wake-up takes longer than this many microseconds, for as long as the process runs.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 /// The outcome of one setting, for the process's start-up report.
@@ -72,7 +75,38 @@ pub fn apply(settings: &Settings) -> Vec<Outcome> {
             Outcome::Refused(format!("mlockall: {}", errno()))
         });
     }
+    if let Some(us) = settings.cpu_dma_latency_us {
+        out.push(match hold_cpu_dma_latency(us) {
+            Ok(()) => Outcome::Applied(format!(
+                "CPU wake-up latency at most {us} us (/dev/cpu_dma_latency, held while the \
+                 process runs)"
+            )),
+            Err(e) => Outcome::Refused(format!("/dev/cpu_dma_latency {us} us: {e}")),
+        });
+    }
     out
+}
+
+/// The open PM QoS request. The kernel keeps a request only while its file is open and
+/// drops it when the process ends, however it ends: it is held here, never closed.
+static CPU_DMA_LATENCY: std::sync::OnceLock<std::fs::File> = std::sync::OnceLock::new();
+
+/// Why: a CPU that halts when idle (a VM's vCPU exits to the host) comes back slowly and
+/// with cold caches; on the project's VM this doubled the solvers' step and the loop's
+/// answer time (README, "Real time"). cyclictest makes the same request by default. The
+/// kernel keeps the smallest of all open requests, so several processes may hold one.
+fn hold_cpu_dma_latency(us: u32) -> std::io::Result<()> {
+    use std::io::Write;
+    if CPU_DMA_LATENCY.get().is_some() {
+        return Ok(());
+    }
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    // The device takes a binary s32 in host byte order.
+    f.write_all(&(us.min(i32::MAX as u32) as i32).to_ne_bytes())?;
+    let _ = CPU_DMA_LATENCY.set(f);
+    Ok(())
 }
 
 #[cfg(test)]

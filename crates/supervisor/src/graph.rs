@@ -100,6 +100,10 @@ pub struct ProcessSpec {
     /// Lock the process's memory (--mlockall).
     #[serde(default)]
     pub mlockall: bool,
+    /// Hold the CPUs' wake-up latency at most this many microseconds while the process
+    /// runs (--cpu-dma-latency-us; 0: CPUs poll instead of halting when idle).
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 impl ProcessSpec {
@@ -115,6 +119,9 @@ impl ProcessSpec {
         }
         if self.mlockall {
             a.push("--mlockall".to_string());
+        }
+        if let Some(us) = self.cpu_dma_latency_us {
+            a.extend(["--cpu-dma-latency-us".to_string(), us.to_string()]);
         }
         a
     }
@@ -245,14 +252,22 @@ fn check(file: GraphFile, origin: PathBuf, dir: PathBuf) -> Result<Graph, Config
                 format!("CPU {c}: at most 1023"),
             ));
         }
-        for flag in ["--rt-priority", "--cpus", "--mlockall"] {
+        for flag in [
+            "--rt-priority",
+            "--cpus",
+            "--mlockall",
+            "--cpu-dma-latency-us",
+        ] {
             if p.args
                 .iter()
                 .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
             {
                 return Err(bad(
                     format!("process[{i}].args"),
-                    format!("{flag}: use the process's priority, cpus and mlockall keys"),
+                    format!(
+                        "{flag}: use the process's priority, cpus, mlockall and \
+                         cpu_dma_latency_us keys"
+                    ),
                 ));
             }
         }
@@ -361,7 +376,32 @@ mod tests {
             if !robot {
                 assert_eq!(p.restart, RestartPolicy::OnFailure, "{}", p.name);
             }
+            // The loop's two ends keep the CPUs from halting while they run.
+            let dma = p
+                .realtime_args()
+                .contains(&"--cpu-dma-latency-us".to_string());
+            assert_eq!(dma, robot, "{}", p.name);
         }
+    }
+
+    #[test]
+    fn realtime_keys_become_flags_and_are_not_given_twice() {
+        let spec =
+            |extra: &str| format!("[[process]]\nname = \"a\"\nbinary = \"/bin/true\"\n{extra}\n");
+        let g = parse(&spec("priority = 70\ncpus = [1]\ncpu_dma_latency_us = 0")).unwrap();
+        assert_eq!(
+            g.processes[0].0.realtime_args(),
+            [
+                "--rt-priority",
+                "70",
+                "--cpus",
+                "1",
+                "--cpu-dma-latency-us",
+                "0"
+            ]
+        );
+        let e = parse(&spec("args = [\"--cpu-dma-latency-us=5\"]")).unwrap_err();
+        assert!(e.to_string().contains("cpu_dma_latency_us"), "{e}");
     }
 
     #[test]
