@@ -8,7 +8,8 @@
 //!   solver alone or the held command, K_c clamped to the robot's range, the Cartesian
 //!   baseline with its joint-velocity filter and held set-point, the mirror in monitor mode
 //!   and the robot's safety layer ([`check_command`]);
-//! - [`robot_state`]: the measurement in teleimp's conventions, as robot/state publishes it.
+//! - [`robot_state`]: the measurement in teleimp's conventions, as robot/state publishes it;
+//!   [`Remote::published`] the answer as robot/command does, [`loop_trace`] its trace/loop.
 //!
 //! Not for sockets, iceoryx2 or timing: processes/fri-bridge receives, waits, sends and
 //! publishes; everything here is a function of its inputs and the remote's own state, and is
@@ -16,7 +17,9 @@
 
 use std::net::SocketAddr;
 
-use ipc_types::{command_flags as cf, JointCommand, JointTarget, RobotState};
+use ipc_types::{
+    command_flags as cf, FriBridgeCounters, JointCommand, JointTarget, LoopTrace, RobotState,
+};
 use nalgebra::{Isometry3, Matrix6, Vector3};
 use serde::Deserialize;
 use teleimp_config::{Invalid, Validate};
@@ -72,6 +75,16 @@ pub enum Targets {
     PreviousTick,
     /// Those computed from this very measurement, waited for within `deadline_budget_us`.
     ThisTick,
+}
+
+impl Targets {
+    /// The trace/loop flag that says which.
+    pub fn flag(self) -> u64 {
+        match self {
+            Targets::PreviousTick => cf::TARGETS_OF_PREVIOUS_TICK,
+            Targets::ThisTick => 0,
+        }
+    }
 }
 
 /// Where the soft switch takes the interaction force from.
@@ -388,6 +401,12 @@ impl Remote {
         &self.cfg
     }
 
+    /// `answer` as robot/command publishes it, in this remote's control mode and with its
+    /// joint damping (stamps left to the caller).
+    pub fn published(&self, answer: &Answer) -> JointCommand {
+        answer.joint_command(self.mode, &self.cfg.joint_damping)
+    }
+
     /// The answer to `msr`: in monitor mode the mirror of the robot; in command mode
     /// q = (1 - xi) q_e + xi q_c from the chosen targets (one alone if only one came, else
     /// the last command held), with K_c = k_cms K_s from the CMS-CDS target (else the
@@ -536,6 +555,12 @@ impl Remote {
 }
 
 impl Answer {
+    /// Whether the safety layer had to change the command (non-finite, outside the
+    /// position or velocity limits); a mirrored answer in monitor mode is not a change.
+    pub fn intervened(&self) -> bool {
+        self.safety & (cf::NON_FINITE | cf::POSITION_CLAMPED | cf::VELOCITY_CLAMPED) != 0
+    }
+
     /// The answer as robot/command publishes it (stamps left to the caller).
     pub fn joint_command(&self, mode: ControlMode, damping: &[f64; 7]) -> JointCommand {
         let jnt_imp = mode == ControlMode::JntImp;
@@ -552,6 +577,90 @@ impl Answer {
             ..Default::default()
         }
     }
+}
+
+/// fri-bridge's command line: its configuration file and the flags that override it.
+#[cfg(feature = "clap")]
+#[derive(Debug, Clone, clap::Args)]
+pub struct Overrides {
+    /// TOML configuration (see configs/fri-bridge/default.toml); built-in defaults otherwise.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// UDP address to receive measurements on; overrides the configuration.
+    #[arg(long)]
+    pub bind: Option<SocketAddr>,
+    /// Robot control mode to ask for (in monitor mode); overrides the configuration.
+    #[arg(long, value_enum)]
+    pub control_mode: Option<Mode>,
+    /// Which controller commands the robot; overrides the configuration.
+    #[arg(long, value_enum)]
+    pub controller: Option<Controller>,
+}
+
+#[cfg(feature = "clap")]
+impl Overrides {
+    /// The remote of the configuration (or the defaults) with the flags applied, validated
+    /// with them.
+    pub fn remote(&self) -> Result<Remote, teleimp_config::ConfigError> {
+        let mut cfg: Config = teleimp_config::load_validated(self.config.as_deref(), "fri-bridge")?;
+        cfg.bind = self.bind.unwrap_or(cfg.bind);
+        cfg.control_mode = self.control_mode.unwrap_or(cfg.control_mode);
+        cfg.controller = self.controller.unwrap_or(cfg.controller);
+        Remote::new(cfg).map_err(|e| teleimp_config::ConfigError {
+            file: "configuration and options".into(),
+            line: None,
+            key: e.key,
+            reason: e.reason,
+        })
+    }
+}
+
+/// When each step of one answer happened, CLOCK_MONOTONIC ns (0: it did not happen).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Stamps {
+    /// The measurement's arrival in the kernel, and its read.
+    pub kernel_rx_ns: u64,
+    pub recv_ns: u64,
+    /// This measurement's robot/state published (this-tick only).
+    pub state_published_ns: u64,
+    /// Per solver: the target computed from the wanted state read.
+    pub target_rx_ns: [u64; 2],
+    /// The targets chosen (or the budget ran out), the answer encoded, handed to the kernel.
+    pub targets_ns: u64,
+    pub answer_ready_ns: u64,
+    pub sent_ns: u64,
+}
+
+/// trace/loop of one answer: its stamps, the solvers' own stamps of the targets `used`,
+/// `flags` ([`cf`]) and the bridge's totals so far.
+pub fn loop_trace(
+    fri_seq: u16,
+    s: &Stamps,
+    used: &[Option<JointTarget>; 2],
+    flags: u64,
+    totals: &FriBridgeCounters,
+) -> LoopTrace {
+    let of = |f: fn(&JointTarget) -> u64| [0, 1].map(|i| used[i].as_ref().map_or(0, f));
+    let mut trace = LoopTrace {
+        fri_seq: fri_seq as u64,
+        recv_ns: s.recv_ns,
+        state_published_ns: s.state_published_ns,
+        targets_ns: s.targets_ns,
+        sent_ns: s.sent_ns,
+        latency_ns: s.sent_ns.saturating_sub(s.recv_ns),
+        flags,
+        deadline_misses: totals.deadline_misses,
+        kernel_rx_ns: s.kernel_rx_ns,
+        solver_woken_ns: of(|t| t.woken_ns),
+        solver_done_ns: of(|t| t.header.stamp_ns),
+        target_rx_ns: s.target_rx_ns,
+        answer_ready_ns: s.answer_ready_ns,
+        stale_skipped: totals.stale_skipped,
+        ..Default::default()
+    };
+    trace.header.stamp_ns = s.sent_ns;
+    trace.header.origin_ns = s.recv_ns;
+    trace
 }
 
 /// The robot's safety layer: makes `desired` safe to send. Non-finite entries keep the

@@ -1,4 +1,5 @@
 use super::*;
+use ipc_types::FriBridgeCounters;
 use teleimp_config::load_validated;
 
 const SHIPPED: &str = concat!(
@@ -268,6 +269,59 @@ fn joint_command_reports_what_was_sent() {
     );
     let c = a.joint_command(ControlMode::Position, &[0.7; 7]);
     assert_eq!((c.stiffness, c.damping), ([0.0; 7], [0.0; 7]));
+    // The remote's own mode and damping: joint impedance, 0.7 configured.
+    assert_eq!(
+        remote.published(&a),
+        a.joint_command(ControlMode::JntImp, &[0.7; 7])
+    );
+    assert!(!a.intervened());
+}
+
+#[test]
+fn a_clamped_command_counts_as_an_intervention_a_mirror_does_not() {
+    let mut remote = Remote::new(joint_impedance()).unwrap();
+    let a = remote.tick(&measurement(State::Monitor, [0.2; 7]), &Inputs::default());
+    assert!(a.safety & cf::MIRRORED != 0 && !a.intervened(), "{a:?}");
+    remote.tick(&measurement(State::Command, [0.2; 7]), &Inputs::default());
+    // A target 1 rad away in one tick: the velocity limit clamps it.
+    let far = with_targets(Some([1.2; 7]), None);
+    let a = remote.tick(&measurement(State::Command, [0.2; 7]), &far);
+    assert!(
+        a.safety & cf::VELOCITY_CLAMPED != 0 && a.intervened(),
+        "{a:?}"
+    );
+}
+
+#[test]
+fn the_loop_trace_carries_the_stamps_of_the_answer_and_of_its_targets() {
+    let mut t = target(5, [0.0; 7], 100.0);
+    t.woken_ns = 7;
+    t.header.stamp_ns = 9;
+    let s = Stamps {
+        kernel_rx_ns: 90,
+        recv_ns: 100,
+        targets_ns: 110,
+        answer_ready_ns: 120,
+        sent_ns: 130,
+        target_rx_ns: [0, 105],
+        ..Default::default()
+    };
+    let totals = FriBridgeCounters {
+        deadline_misses: 3,
+        stale_skipped: 2,
+        ..Default::default()
+    };
+    let tr = loop_trace(4, &s, &[None, Some(t)], cf::MISSED_MIN_EFFORT, &totals);
+    assert_eq!(
+        (tr.fri_seq, tr.latency_ns, tr.flags),
+        (4, 30, cf::MISSED_MIN_EFFORT)
+    );
+    assert_eq!((tr.solver_woken_ns, tr.solver_done_ns), ([0, 7], [0, 9]));
+    assert_eq!(
+        (tr.target_rx_ns, tr.deadline_misses, tr.stale_skipped),
+        ([0, 105], 3, 2)
+    );
+    assert_eq!((tr.header.stamp_ns, tr.header.origin_ns), (130, 100));
 }
 
 #[test]

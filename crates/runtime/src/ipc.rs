@@ -275,6 +275,19 @@ impl Context {
         Ok(self.polled_parts::<T>(spec)?.0)
     }
 
+    /// A subscription to `spec` that wakes the node (`woken`) or is only read.
+    pub fn input<T: Sample>(
+        &self,
+        spec: &ServiceSpec,
+        woken: bool,
+    ) -> Result<Input<T>, IceoryxError> {
+        Ok(if woken {
+            Input::Woken(Box::new(self.subscriber(spec)?))
+        } else {
+            Input::Polled(self.polled(spec)?)
+        })
+    }
+
     fn polled_parts<T: Sample>(
         &self,
         spec: &ServiceSpec,
@@ -504,6 +517,93 @@ impl<T: Sample> Subscriber<T> {
     /// Number of publishers currently connected to the service.
     pub fn publisher_count(&self) -> usize {
         self.polled.publisher_count()
+    }
+}
+
+/// A subscription a node is either woken by ([`Subscriber`]) or only reads as the latest
+/// sample when it runs for another reason ([`Polled`]); which one is chosen at start (e.g.
+/// by the node's configuration), the reads are the same.
+pub enum Input<T: Sample> {
+    Woken(Box<Subscriber<T>>),
+    Polled(Polled<T>),
+}
+
+impl<T: Sample> Input<T> {
+    /// The newest pending sample, as [`Polled::latest`].
+    pub fn latest(&self) -> Result<Option<T>, IceoryxError> {
+        match self {
+            Self::Woken(s) => s.latest(),
+            Self::Polled(p) => p.latest(),
+        }
+    }
+
+    /// Number of publishers currently connected to the service.
+    pub fn publisher_count(&self) -> usize {
+        match self {
+            Self::Woken(s) => s.publisher_count(),
+            Self::Polled(p) => p.publisher_count(),
+        }
+    }
+
+    /// The descriptor to wait on ([`crate::wait_any_readable`]), for an input that wakes.
+    pub fn raw_fd(&self) -> Option<std::os::fd::RawFd> {
+        match self {
+            Self::Woken(s) => Some(s.raw_fd()),
+            Self::Polled(_) => None,
+        }
+    }
+}
+
+/// The newest sample of each of `N` inputs, kept between reads: what a node combines from
+/// several publishers (the bridge's two solver targets), read at once or waited for.
+pub struct Latest<T: Sample, const N: usize> {
+    inputs: [Input<T>; N],
+    fds: Vec<std::os::fd::RawFd>,
+    /// The newest sample seen of each input (None before the first).
+    pub newest: [Option<T>; N],
+}
+
+impl<T: Sample, const N: usize> Latest<T, N> {
+    pub fn new(inputs: [Input<T>; N]) -> Self {
+        Self {
+            fds: inputs.iter().filter_map(Input::raw_fd).collect(),
+            inputs,
+            newest: [None; N],
+        }
+    }
+
+    /// Reads every input, and while `done(&self.newest)` is false and `deadline_ns` is
+    /// ahead, waits for the inputs that wake (with none, returns after the first read) and
+    /// reads again. `arrived[i]` gets the time input i's newest sample was read when that
+    /// sample is `wanted`.
+    pub fn gather(
+        &mut self,
+        deadline_ns: u64,
+        wanted: impl Fn(&T) -> bool,
+        arrived: &mut [u64; N],
+        done: impl Fn(&[Option<T>; N]) -> bool,
+    ) -> Result<(), IceoryxError> {
+        loop {
+            for (i, input) in self.inputs.iter().enumerate() {
+                if let Some(new) = input.latest()? {
+                    if wanted(&new) {
+                        arrived[i] = ipc_types::monotonic_ns();
+                    }
+                    self.newest[i] = Some(new);
+                }
+            }
+            let now = ipc_types::monotonic_ns();
+            if done(&self.newest) || now >= deadline_ns || self.fds.is_empty() {
+                return Ok(());
+            }
+            crate::wait_any_readable(&self.fds, Duration::from_nanos(deadline_ns - now))
+                .map_err(|e| IceoryxError(format!("cannot wait for samples: {e}")))?;
+        }
+    }
+
+    /// Whether each input has a publisher.
+    pub fn publishing(&self) -> [bool; N] {
+        core::array::from_fn(|i| self.inputs[i].publisher_count() > 0)
     }
 }
 

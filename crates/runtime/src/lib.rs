@@ -34,7 +34,7 @@ pub mod udp;
 pub use heartbeat::{HeartbeatSender, PERIOD_NS as HEARTBEAT_PERIOD_NS};
 pub use ipc::{
     cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, try_run_waitset, Context,
-    IceoryxError, Polled, Publisher, Subscriber,
+    IceoryxError, Input, Latest, Polled, Publisher, Subscriber,
 };
 pub use request::{Client, Message, Request, Server};
 

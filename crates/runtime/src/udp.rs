@@ -126,6 +126,78 @@ pub fn next_pending(socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<Optio
     }
 }
 
+/// A receiving UDP socket that wakes its process: blocking with a read timeout (so the
+/// process still sends its heartbeat and sees a shutdown request), every datagram stamped,
+/// the newest good one of a pile taken, the refused ones counted and reported at most once a
+/// second.
+#[derive(Debug)]
+pub struct Endpoint {
+    socket: UdpSocket,
+    buf: Vec<u8>,
+    /// Datagrams the decoder refused, so far.
+    pub refused: u64,
+    /// Good datagrams passed over for a newer one queued behind them, so far.
+    pub replaced: u64,
+    last_report_ns: u64,
+}
+
+impl Endpoint {
+    /// Binds `addr`; a wait returns after `timeout` at most.
+    pub fn bind(addr: SocketAddr, timeout: std::time::Duration) -> std::io::Result<Self> {
+        let socket = UdpSocket::bind(addr)?;
+        enable_rx_timestamps(&socket)?;
+        socket.set_read_timeout(Some(timeout))?;
+        Ok(Self {
+            socket,
+            buf: vec![0; 2048],
+            refused: 0,
+            replaced: 0,
+            last_report_ns: 0,
+        })
+    }
+
+    pub fn socket(&self) -> &UdpSocket {
+        &self.socket
+    }
+
+    /// Waits for a datagram (at most the timeout: then None) and returns the newest that
+    /// `decode` accepts of it and of those already queued behind it: after a stall a 1 kHz
+    /// receiver answers only the newest. A refused datagram is counted, and at most one line
+    /// a second on stderr (prefixed with `name`) says where from and why.
+    pub fn wait_newest<T, E: std::fmt::Display>(
+        &mut self,
+        name: &str,
+        mut decode: impl FnMut(&[u8]) -> Result<T, E>,
+    ) -> std::io::Result<Option<(T, Received)>> {
+        let mut next = match recv_stamped(&self.socket, &mut self.buf, false) {
+            Ok(r) => Some(r),
+            Err(e) if crate::is_transient(&e) => return Ok(None),
+            Err(e) => return Err(e),
+        };
+        let mut newest = None;
+        while let Some(r) = next {
+            match decode(&self.buf[..r.len]) {
+                Ok(v) => {
+                    self.replaced += newest.is_some() as u64;
+                    newest = Some((v, r));
+                }
+                Err(e) => {
+                    self.refused += 1;
+                    if r.read_ns.saturating_sub(self.last_report_ns) > 1_000_000_000 {
+                        self.last_report_ns = r.read_ns;
+                        eprintln!(
+                            "{name}: ignored datagram from {}: {e} ({} ignored so far)",
+                            r.from, self.refused
+                        );
+                    }
+                }
+            }
+            next = next_pending(&self.socket, &mut self.buf)?;
+        }
+        Ok(newest)
+    }
+}
+
 fn sockaddr(addr: &libc::sockaddr_storage) -> Option<SocketAddr> {
     match addr.ss_family as libc::c_int {
         libc::AF_INET => {
@@ -155,6 +227,30 @@ fn sockaddr(addr: &libc::sockaddr_storage) -> Option<SocketAddr> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_newest_good_datagram_of_a_pile_is_taken_the_others_counted() {
+        let mut rx = Endpoint::bind(
+            "127.0.0.1:0".parse().unwrap(),
+            std::time::Duration::from_millis(20),
+        )
+        .unwrap();
+        let to = rx.socket().local_addr().unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        for d in [&b"1"[..], b"x", b"2", b"3", b"y"] {
+            tx.send_to(d, to).unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let digit = |b: &[u8]| match b {
+            [c @ b'0'..=b'9'] => Ok(c - b'0'),
+            _ => Err(format!("{b:?} is not a digit")),
+        };
+        let (v, r) = rx.wait_newest("test", digit).unwrap().unwrap();
+        assert_eq!((v, r.len, r.from), (3, 1, tx.local_addr().unwrap()));
+        assert_eq!((rx.replaced, rx.refused), (2, 2));
+        // Nothing more: the wait times out.
+        assert!(rx.wait_newest("test", digit).unwrap().is_none());
+    }
 
     #[test]
     fn the_kernel_stamp_is_the_arrival_not_the_read() {
