@@ -69,7 +69,16 @@ pub fn load_or_builtin<T: DeserializeOwned>(
 
 /// Parses `text` as if read from `origin` (used for messages only).
 pub fn parse<T: DeserializeOwned>(text: &str, origin: &Path) -> Result<T, ConfigError> {
-    let deserializer = toml::Deserializer::new(text);
+    let line_of = |span: Option<std::ops::Range<usize>>| {
+        span.map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1)
+    };
+    // Not TOML at all: the parser's error, at its line.
+    let deserializer = toml::Deserializer::parse(text).map_err(|e| ConfigError {
+        file: origin.to_path_buf(),
+        line: line_of(e.span()),
+        key: String::new(),
+        reason: e.message().trim().to_string(),
+    })?;
     serde_path_to_error::deserialize(deserializer).map_err(|e| {
         let mut key = e.path().to_string();
         if key == "." {
@@ -89,9 +98,7 @@ pub fn parse<T: DeserializeOwned>(text: &str, origin: &Path) -> Result<T, Config
                 key = format!("{key}.{field}");
             }
         }
-        let line = inner
-            .span()
-            .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+        let line = line_of(inner.span());
         ConfigError {
             file: origin.to_path_buf(),
             line,
