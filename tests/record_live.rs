@@ -247,6 +247,15 @@ fn the_recorder_in_the_graph_keeps_every_sample_the_publishers_sent() {
     assert_eq!(meta[1].1["text"], graph_text);
     assert!(meta[3].1["urdf"].contains("<robot"));
     assert_eq!(meta[0].1["prefix"], prefix);
+    // The revision the binary was built from (embedded at build time): the tests run in a
+    // checkout, where cargo builds again whenever HEAD moves.
+    let head = std::process::Command::new("git")
+        .args(["-C", env!("CARGO_MANIFEST_DIR"), "rev-parse", "HEAD"])
+        .output()
+        .unwrap();
+    assert!(head.status.success(), "the tests need a git checkout");
+    let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+    assert_eq!(meta[0].1["git_revision"], head);
     assert_eq!(
         meta[5].1["sensors/emg received"],
         s.channels["sensors/emg"].messages.to_string()

@@ -667,29 +667,6 @@ const DEFAULT_CONFIGS: [(&str, &str); 4] = [
     ),
 ];
 
-/// The git revision of the tree the binary sits in (or the working directory's), else
-/// "unknown".
-fn git_revision() -> String {
-    let exe_dir = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf));
-    for dir in exe_dir.into_iter().chain(std::env::current_dir().ok()) {
-        let out = std::process::Command::new("git")
-            .arg("-C")
-            .arg(&dir)
-            .args(["rev-parse", "HEAD"])
-            .stderr(std::process::Stdio::null())
-            .output();
-        if let Ok(o) = out {
-            let rev = String::from_utf8_lossy(&o.stdout).trim().to_string();
-            if o.status.success() && rev.len() == 40 && rev.chars().all(|c| c.is_ascii_hexdigit()) {
-                return rev;
-            }
-        }
-    }
-    "unknown".into()
-}
-
 /// Where configs/operator/*.toml (the operator calibration) may be: next to the graph's
 /// configs/graphs directory, under the working directory, or in the tree of the binary.
 fn calibration_files(graph_dir: Option<&Path>) -> Vec<PathBuf> {
@@ -742,7 +719,7 @@ fn metadata_records(
         .unwrap_or(0);
     let run = map(&[
         ("prefix", prefix.to_string()),
-        ("git_revision", git_revision()),
+        ("git_revision", env!("TELEIMP_GIT_REVISION").to_string()),
         ("teleimp_version", env!("CARGO_PKG_VERSION").to_string()),
         ("command", std::env::args().collect::<Vec<_>>().join(" ")),
         ("pid", std::process::id().to_string()),
