@@ -22,11 +22,10 @@ use ipc_types::services::{EMG, ESTIMATOR_CONTROL, STIFFNESS, STIFFNESS_STANDBY};
 use ipc_types::{
     monotonic_ns, process_state, EmgSample, EstimatorCommand, EstimatorCounters, StiffnessEstimate,
 };
-use nalgebra::{Matrix6, SVector};
-use teleimp_emg::{Envelope, EnvelopeConfig, OperatorFile, StiffnessModel};
-use teleimp_runtime::handover::{self, Arrival, Window};
+use teleimp_emg::{Estimator, EstimatorModel};
+use teleimp_runtime::handover::{self, Arrival, Instance, Window};
 use teleimp_runtime::node::{self, Error, Node};
-use teleimp_runtime::{config, Context, ProcessArgs, Publisher, Subscriber};
+use teleimp_runtime::{Context, ProcessArgs, Publisher, Subscriber};
 
 #[derive(Debug, clap::Args)]
 struct Args {
@@ -45,13 +44,11 @@ struct Args {
 
 /// The model, chosen and checked before the process joins the graph.
 struct Prepared {
-    model: StiffnessModel,
-    envelope: EnvelopeConfig,
-    which: String,
+    model: EstimatorModel,
     standby: bool,
 }
 
-struct Estimator {
+struct EstimatorNode {
     emg: Subscriber<EmgSample>,
     control: Subscriber<EstimatorCommand>,
     core: Core,
@@ -61,22 +58,18 @@ struct Estimator {
 struct Core {
     estimates: Publisher<StiffnessEstimate>,
     standby: Publisher<StiffnessEstimate>,
-    instance: u64,
-    model: StiffnessModel,
-    envelope: Envelope,
-    dt: f64,
+    id: u64,
+    estimator: Estimator,
     counters: EstimatorCounters,
     /// seq and origin_ns of the newest EMG sample processed.
     last: Option<(u64, u64)>,
-    last_estimate: Option<u64>,
-    last_k_h: Option<Matrix6<f64>>,
-    window: Window,
+    instance: Instance,
     /// The state last reported, and whether the next heartbeat must go out at once.
     reported: u64,
     changed: bool,
 }
 
-impl Node for Estimator {
+impl Node for EstimatorNode {
     const NAME: &'static str = "stiffness-estimator";
     type Args = Args;
     type Counters = EstimatorCounters;
@@ -84,31 +77,13 @@ impl Node for Estimator {
 
     fn prepare(args: Args) -> Result<Prepared, Error> {
         // A bad operator file stops the process before it joins the graph.
-        let file = match &args.calibration {
-            Some(path) => {
-                let file: OperatorFile = config::load(path)?;
-                file.validate()
-                    .map_err(|(key, reason)| config::invalid(path, key, reason))?;
-                if file.rate_hz != EMG.rate_hz as f64 {
-                    let reason = format!(
-                        "{} Hz, but {} carries EMG at {} Hz",
-                        file.rate_hz, EMG.name, EMG.rate_hz
-                    );
-                    return Err(config::invalid(path, "rate_hz", reason).into());
-                }
-                Some((path.as_path(), file))
-            }
-            None => None,
+        let rate_hz = EMG.rate_hz as f64;
+        let model = match &args.calibration {
+            Some(path) => EstimatorModel::from_file(path, rate_hz)?,
+            None => teleimp_sim::operator::true_estimator_model(args.operator_seed, rate_hz),
         };
-        let (model, envelope, which) = teleimp_sim::operator::estimator_model(
-            file.as_ref().map(|(path, f)| (*path, f)),
-            args.operator_seed,
-            EMG.rate_hz as f64,
-        );
         Ok(Prepared {
             model,
-            envelope,
-            which,
             standby: args.standby,
         })
     }
@@ -119,21 +94,17 @@ impl Node for Estimator {
             "{}: instance {instance}{}, model: {}",
             ctx.name,
             if p.standby { " (standby)" } else { "" },
-            p.which
+            p.model.which
         );
-        let envelope = Envelope::new(p.envelope);
         let core = Core {
             estimates: ctx.publisher(&STIFFNESS)?,
             standby: ctx.publisher(&STIFFNESS_STANDBY)?,
-            instance,
-            model: p.model,
-            dt: 2.0 / envelope.config.rate_hz,
-            envelope,
+            id: instance,
+            // One estimate per two EMG samples.
+            estimator: Estimator::new(p.model, 2),
             counters: EstimatorCounters::default(),
             last: None,
-            last_estimate: None,
-            last_k_h: None,
-            window: if p.standby { Window::NONE } else { Window::ALL },
+            instance: Instance::new(p.standby),
             reported: process_state::STARTING,
             changed: false,
         };
@@ -152,15 +123,20 @@ impl Node for Estimator {
     fn on_wake(&mut self) -> Result<(), Error> {
         // Commands first: a window that moves applies to the samples of this wake-up.
         let core = &mut self.core;
-        let before = core.window;
-        self.control.receive_all(|c| core.command(c))?;
+        let before = core.instance.window;
+        self.control.receive_all(|c| {
+            if c.instance == core.id {
+                let (from, until) = (c.publish_from, c.publish_until);
+                core.instance.command(Window { from, until });
+            }
+        })?;
         let mut result = Ok(());
         self.emg.receive_all(|s| {
             if let Err(e) = core.estimate(s) {
                 result = Err(e);
             }
         })?;
-        core.changed |= before != core.window;
+        core.changed |= before != core.instance.window;
         result
     }
 
@@ -184,10 +160,12 @@ impl Node for Estimator {
 
     fn counters(&self) -> EstimatorCounters {
         let core = &self.core;
+        let i = &core.instance;
         EstimatorCounters {
-            last_seq: core.last_estimate.unwrap_or(0),
-            publish_from: core.window.from,
-            publish_until: core.window.until,
+            last_seq: i.last.unwrap_or(0),
+            publish_from: i.window.from,
+            publish_until: i.window.until,
+            late_commands: i.late_commands,
             ..core.counters
         }
     }
@@ -202,27 +180,8 @@ impl Node for Estimator {
 }
 
 impl Core {
-    /// A command of the supervisor: this instance's new window.
-    fn command(&mut self, c: &EstimatorCommand) {
-        if c.instance != self.instance {
-            return;
-        }
-        let next = Window {
-            from: c.publish_from,
-            until: c.publish_until,
-        };
-        if self.window.too_late(&next, self.last_estimate) {
-            self.counters.late_commands += 1;
-        }
-        self.window = next;
-    }
-
     fn state(&self) -> u64 {
-        // Before the first estimate: running unless started in standby.
-        let active = self
-            .last_estimate
-            .map_or(self.window.from == 0, |s| self.window.contains(s));
-        if active {
+        if self.instance.active() {
             process_state::RUNNING
         } else {
             process_state::STANDBY
@@ -239,29 +198,23 @@ impl Core {
             Arrival::AlreadySeen => return Ok(()),
         }
         self.last = Some((s.header.seq, s.header.origin_ns));
-        let (_, p) = self.envelope.step(&s.raw);
+        let p = self.estimator.sample(&s.raw);
         c.samples += 1;
         let Some(seq) = handover::estimate_seq(s.header.seq) else {
             return Ok(());
         };
-        let sigma = self.model.sigma(&SVector::from(p));
-        let k_h = self.model.k_h(&sigma);
-        let k_h_dot = self
-            .last_k_h
-            .map(|prev| (k_h - prev) / self.dt)
-            .unwrap_or_else(Matrix6::zeros);
-        self.last_k_h = Some(k_h);
+        let k = self.estimator.estimate(&p);
         let mut e = StiffnessEstimate {
-            activation: p,
-            sigma: sigma.into(),
-            instance: self.instance,
+            activation: k.activation,
+            sigma: k.sigma.into(),
+            instance: self.id,
             ..Default::default()
         };
-        e.k_h.copy_from_slice(k_h.transpose().as_slice()); // row-major
-        e.k_h_dot.copy_from_slice(k_h_dot.transpose().as_slice());
+        e.k_h.copy_from_slice(k.k_h.transpose().as_slice()); // row-major
+        e.k_h_dot.copy_from_slice(k.k_h_dot.transpose().as_slice());
         e.header.stamp_ns = monotonic_ns();
         e.header.origin_ns = s.header.origin_ns;
-        let (port, count) = if self.window.contains(seq) {
+        let (port, count) = if self.instance.computed(seq) {
             (&self.estimates, &mut c.estimates)
         } else {
             (&self.standby, &mut c.standby_estimates)
@@ -269,13 +222,12 @@ impl Core {
         port.set_next_seq(seq);
         port.send(e)?;
         *count += 1;
-        self.last_estimate = Some(seq);
         Ok(())
     }
 }
 
 fn main() -> std::process::ExitCode {
-    node::run::<Estimator>(
+    node::run::<EstimatorNode>(
         "stiffness-estimator: the operator's endpoint stiffness K_h from 8 EMG channels",
     )
 }

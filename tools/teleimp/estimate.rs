@@ -16,9 +16,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 use nalgebra::SVector;
-use teleimp_emg::{Envelope, OperatorFile, N_EMG};
+use teleimp_emg::{Envelope, EstimatorModel, N_EMG};
 use teleimp_replay::{Row, Rows};
-use teleimp_runtime::config;
 
 #[derive(Args, Debug)]
 pub struct EstimateArgs {
@@ -48,29 +47,11 @@ pub fn run(a: EstimateArgs) -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    let file = match &a.calibration {
-        Some(path) => {
-            let file: OperatorFile = config::load(path)?;
-            file.validate()
-                .map_err(|(key, reason)| config::invalid(path, key, reason))?;
-            if file.rate_hz != a.rate {
-                return Err(format!(
-                    "--rate {} Hz, but {} was calibrated at rate_hz = {} Hz",
-                    a.rate,
-                    path.display(),
-                    file.rate_hz
-                )
-                .into());
-            }
-            Some((path.as_path(), file))
-        }
-        None => None,
+    let m = match &a.calibration {
+        Some(path) => EstimatorModel::from_file(path, a.rate)?,
+        None => teleimp_sim::operator::true_estimator_model(a.operator_seed, a.rate),
     };
-    let (model, envelope_config, which) = teleimp_sim::operator::estimator_model(
-        file.as_ref().map(|(path, f)| (*path, f)),
-        a.operator_seed,
-        a.rate,
-    );
+    let (model, envelope_config, which) = (m.model, m.envelope, m.which);
     println!("model: {which}");
     let total = std::fs::metadata(&a.emg)
         .map(|m| m.len())

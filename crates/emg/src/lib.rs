@@ -5,12 +5,14 @@
 //!   normalisation by the channel's MVC -> activation P_i;
 //! - [`StiffnessModel`]: F = T_F P and sigma = M_sigma Q P + sigma_0 (eq. 1-2), with
 //!   Q = N_F^T from the null space of T_F, and K_h = blkdiag(V diag(sigma) V^T, k_rot I);
+//!   [`Estimator`]: the envelope and the model over a stream, with dK_h/dt;
 //! - [`calibration`]: the least-squares fits of T_F, M_sigma and sigma_0, the MVC and the
 //!   principal axes V, and the residuals of the fits;
-//! - [`OperatorFile`]: one operator's calibration as a TOML file (configs/operator/).
+//! - [`OperatorFile`]: one operator's calibration as a TOML file (configs/operator/), and
+//!   [`EstimatorModel::from_file`], the model an estimator reads from one.
 //!
-//! Pure and allocation-free per sample. Not for acquisition, timing, processes or reading
-//! files (the caller reads them, e.g. with teleimp_runtime::config).
+//! Pure and allocation-free per sample. Not for acquisition, timing or processes; the only
+//! file it reads is an operator file, with teleimp_config.
 
 pub mod calibration;
 mod envelope;
@@ -18,8 +20,8 @@ mod model;
 mod operator_file;
 
 pub use envelope::{Envelope, EnvelopeConfig};
-pub use model::{null_space_projector, StiffnessModel};
-pub use operator_file::{FitReport, OperatorFile, CONSISTENCY_TOL};
+pub use model::{null_space_projector, Estimate, Estimator, StiffnessModel};
+pub use operator_file::{EstimatorModel, FitReport, OperatorFile, CONSISTENCY_TOL};
 
 /// Number of EMG channels.
 pub const N_EMG: usize = 8;

@@ -50,3 +50,97 @@ impl StiffnessModel {
         k
     }
 }
+
+/// One estimate of the operator's stiffness (eq. 1-2) from the activations `activation`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    pub activation: [f64; N_EMG],
+    pub sigma: Vector3<f64>,
+    pub k_h: Matrix6<f64>,
+    /// dK_h/dt since the previous estimate (zero for the first).
+    pub k_h_dot: Matrix6<f64>,
+}
+
+/// A stiffness estimator over a stream of raw EMG: every sample through the envelope
+/// chain, an estimate wherever the caller asks for one (eq. 1-2), with K_h's rate of
+/// change over the interval between estimates.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    pub envelope: crate::Envelope,
+    pub model: StiffnessModel,
+    /// The time between two estimates, s.
+    dt: f64,
+    last_k_h: Option<Matrix6<f64>>,
+}
+
+impl Estimator {
+    /// Estimates every `every` samples of the model's envelope rate.
+    pub fn new(m: crate::EstimatorModel, every: u32) -> Self {
+        Self {
+            dt: every as f64 / m.envelope.rate_hz,
+            envelope: crate::Envelope::new(m.envelope),
+            model: m.model,
+            last_k_h: None,
+        }
+    }
+
+    /// One raw sample through the envelope chain: the activations P.
+    pub fn sample(&mut self, raw: &[f64; N_EMG]) -> [f64; N_EMG] {
+        self.envelope.step(raw).1
+    }
+
+    /// The estimate from the activations `p` of the latest sample.
+    pub fn estimate(&mut self, p: &[f64; N_EMG]) -> Estimate {
+        let sigma = self.model.sigma(&P::from(*p));
+        let k_h = self.model.k_h(&sigma);
+        let k_h_dot = self
+            .last_k_h
+            .map_or_else(Matrix6::zeros, |prev| (k_h - prev) / self.dt);
+        self.last_k_h = Some(k_h);
+        Estimate {
+            activation: *p,
+            sigma,
+            k_h,
+            k_h_dot,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{EnvelopeConfig, EstimatorModel};
+
+    #[test]
+    fn the_estimators_k_h_rate_is_the_difference_over_the_interval() {
+        let t_f = SMatrix::<f64, 3, N_EMG>::from_fn(|r, c| ((r * 8 + c) as f64 * 0.7).sin());
+        let model = StiffnessModel {
+            t_f,
+            q: null_space_projector(&t_f),
+            m_sigma: SMatrix::from_fn(|r, c| 100.0 * (1 + r + c) as f64),
+            sigma_0: Vector3::new(200.0, 300.0, 400.0),
+            v: Matrix3::identity(),
+            sigma_min: 50.0,
+            k_rot: 20.0,
+        };
+        let envelope = EnvelopeConfig {
+            rate_hz: 2000.0,
+            ..Default::default()
+        };
+        let m = EstimatorModel {
+            model: model.clone(),
+            envelope,
+            which: "test".into(),
+        };
+        let mut est = Estimator::new(m, 2);
+        let (p1, p2) = ([0.1; N_EMG], [0.3; N_EMG]);
+        let first = est.estimate(&p1);
+        assert_eq!(first.k_h_dot, Matrix6::zeros());
+        assert_eq!(first.k_h, model.k_h(&model.sigma(&P::from(p1))));
+        let second = est.estimate(&p2);
+        // Two samples at 2 kHz apart: 1 ms.
+        let want = (second.k_h - first.k_h) / 1e-3;
+        assert!((second.k_h_dot - want).norm() < 1e-9 * want.norm().max(1.0));
+        assert!(want.norm() > 0.0);
+    }
+}

@@ -10,6 +10,7 @@
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 use serde::{Deserialize, Deserializer, Serialize};
+use teleimp_config::ConfigError;
 
 use crate::{EnvelopeConfig, StiffnessModel, N_EMG};
 
@@ -141,6 +142,36 @@ fn finite_list(key: &str, a: &[f64]) -> Result<(), (String, String)> {
     match a.iter().position(|v| !v.is_finite()) {
         Some(i) => Err((format!("{key}[{i}]"), format!("{} is not finite", a[i]))),
         None => Ok(()),
+    }
+}
+
+/// The model a stiffness estimator runs with, and what it is (for its start-up line).
+#[derive(Debug, Clone)]
+pub struct EstimatorModel {
+    pub model: StiffnessModel,
+    pub envelope: EnvelopeConfig,
+    pub which: String,
+}
+
+impl EstimatorModel {
+    /// The calibration of the operator file at `path`, read and checked completely before
+    /// anything runs, for EMG at `rate_hz` (the rate it was calibrated at).
+    pub fn from_file(path: &std::path::Path, rate_hz: f64) -> Result<Self, ConfigError> {
+        let file: OperatorFile = teleimp_config::load(path)?;
+        file.validate()
+            .map_err(|(key, reason)| teleimp_config::invalid(path, key, reason))?;
+        if file.rate_hz != rate_hz {
+            let reason = format!(
+                "{} Hz, but the EMG comes at {rate_hz} Hz (calibrate at that rate)",
+                file.rate_hz
+            );
+            return Err(teleimp_config::invalid(path, "rate_hz", reason));
+        }
+        Ok(Self {
+            model: file.model(),
+            envelope: file.envelope_config(),
+            which: format!("operator file {} ('{}')", path.display(), file.name),
+        })
     }
 }
 

@@ -54,6 +54,46 @@ impl Window {
     }
 }
 
+/// One instance's side of a handover: its window, the last seq it computed, and how many of
+/// the supervisor's commands came too late for it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Instance {
+    pub window: Window,
+    pub last: Option<u64>,
+    pub late_commands: u64,
+}
+
+impl Instance {
+    /// A running instance (every seq), or a standby candidate (none).
+    pub fn new(standby: bool) -> Self {
+        Self {
+            window: if standby { Window::NONE } else { Window::ALL },
+            last: None,
+            late_commands: 0,
+        }
+    }
+
+    /// The supervisor's command: `next` is the window from now on; counted when it comes
+    /// too late for what was already computed ([`Window::too_late`]).
+    pub fn command(&mut self, next: Window) {
+        self.late_commands += self.window.too_late(&next, self.last) as u64;
+        self.window = next;
+    }
+
+    /// Seq `seq` computed: true if it goes to the main service, false for standby.
+    pub fn computed(&mut self, seq: u64) -> bool {
+        self.last = Some(seq);
+        self.window.contains(seq)
+    }
+
+    /// Whether the instance publishes on the main service now (before its first estimate:
+    /// unless it started in standby).
+    pub fn active(&self) -> bool {
+        self.last
+            .map_or(self.window.from == 0, |s| self.window.contains(s))
+    }
+}
+
 /// The seq of the estimate that ends on input sample `sample_seq`: estimates end on odd
 /// samples (one estimate per two samples, 2 kHz EMG to 1 kHz), numbered `sample_seq / 2`,
 /// so every instance numbers the same input the same way. `None` for an even sample.
@@ -88,6 +128,24 @@ pub fn arrival(last: Option<(u64, u64)>, seq: u64, origin_ns: u64) -> Arrival {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_instance_follows_its_window_and_counts_late_commands() {
+        let mut standby = Instance::new(true);
+        assert!(!standby.active());
+        assert!(!standby.computed(10));
+        let (old, new) = Window::handover(20);
+        standby.command(new);
+        assert_eq!(standby.late_commands, 0);
+        assert!(!standby.active() && !standby.computed(20));
+        assert!(standby.computed(21) && standby.active());
+        let mut running = Instance::new(false);
+        assert!(running.active() && running.computed(25));
+        // The end at 20 comes after 25 was computed: too late.
+        running.command(old);
+        assert_eq!(running.late_commands, 1);
+        assert!(!running.active() && !running.computed(26));
+    }
 
     #[test]
     fn a_handover_gives_every_seq_to_exactly_one_instance() {

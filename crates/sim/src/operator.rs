@@ -13,7 +13,7 @@
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 use teleimp_dsp::Biquad;
 use teleimp_emg::{
-    null_space_projector, Envelope, EnvelopeConfig, OperatorFile, StiffnessModel, N_EMG,
+    null_space_projector, Envelope, EnvelopeConfig, EstimatorModel, StiffnessModel, N_EMG,
 };
 
 /// A small deterministic generator (xorshift64* + Box-Muller).
@@ -90,31 +90,18 @@ impl Operator {
     }
 }
 
-/// The stiffness estimator's model, as stiffness-estimator and `teleimp estimate` choose
-/// it: the operator file `calibration` (read and checked by the caller, whose rate it
-/// carries), else the true parameters of simulated operator `seed` at `rate_hz`; with a
-/// line saying which, for the start-up message.
-pub fn estimator_model(
-    calibration: Option<(&std::path::Path, &OperatorFile)>,
-    seed: u64,
-    rate_hz: f64,
-) -> (StiffnessModel, EnvelopeConfig, String) {
-    match calibration {
-        Some((path, file)) => (
-            file.model(),
-            file.envelope_config(),
-            format!("operator file {} ('{}')", path.display(), file.name),
-        ),
-        None => {
-            let operator = Operator::new(seed);
-            let config = EnvelopeConfig {
-                rate_hz,
-                mvc: operator.mvc,
-                ..Default::default()
-            };
-            let which = format!("simulated operator {seed}'s true parameters (no --calibration)");
-            (operator.model, config, which)
-        }
+/// The true parameters of simulated operator `seed` as an estimator's model at `rate_hz`:
+/// what stiffness-estimator and `teleimp estimate` run with when no operator file is given.
+pub fn true_estimator_model(seed: u64, rate_hz: f64) -> EstimatorModel {
+    let operator = Operator::new(seed);
+    EstimatorModel {
+        model: operator.model,
+        envelope: EnvelopeConfig {
+            rate_hz,
+            mvc: operator.mvc,
+            ..Default::default()
+        },
+        which: format!("simulated operator {seed}'s true parameters (no --calibration)"),
     }
 }
 
