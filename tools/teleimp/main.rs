@@ -7,6 +7,7 @@ use std::time::Duration;
 use clap::{Parser, Subcommand};
 
 mod calibrate;
+mod control;
 mod estimate;
 mod experiment;
 mod latency;
@@ -14,8 +15,6 @@ mod model;
 mod record;
 mod replay;
 mod status;
-mod supervisor;
-mod swap;
 
 use teleimp_supervisor::graph;
 
@@ -89,7 +88,7 @@ enum Cmd {
         config: Option<PathBuf>,
         /// Largest accepted relative difference of K_h between candidate and running
         /// instance.
-        #[arg(long, default_value_t = swap::DEFAULT_TOLERANCE)]
+        #[arg(long, default_value_t = teleimp_supervisor::DEFAULT_TOLERANCE)]
         tolerance: f64,
     },
     /// Print the log (stdout and stderr) of a process of the running graph.
@@ -167,18 +166,18 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 }
                 return Ok(());
             }
-            supervisor::up(g, &cli.prefix)
+            teleimp_supervisor::up(g, &cli.prefix)
         }
-        Cmd::Down { timeout } => supervisor::down(&cli.prefix, Duration::from_secs(timeout)),
+        Cmd::Down { timeout } => control::down(&cli.prefix, Duration::from_secs(timeout)),
         Cmd::Status => status::status(&cli.prefix),
-        Cmd::Restart { name } => supervisor::restart(&cli.prefix, &name),
+        Cmd::Restart { name } => control::restart(&cli.prefix, &name),
         Cmd::Swap {
             name,
             binary,
             config,
             tolerance,
-        } => swap_cli(&cli.prefix, &name, binary, config, tolerance),
-        Cmd::Logs { name } => supervisor::logs(&cli.prefix, &name),
+        } => control::swap(&cli.prefix, &name, binary, config, tolerance),
+        Cmd::Logs { name } => control::logs(&cli.prefix, &name),
         Cmd::Experiment(e) => experiment::run(e),
         Cmd::Calibrate(a) => calibrate::run(a),
         Cmd::Estimate(a) => estimate::run(a),
@@ -197,45 +196,6 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Cmd::Record(args) => record::run(args, &cli.prefix),
         Cmd::Replay(args) => replay::run(args, &cli.prefix),
     }
-}
-
-/// `teleimp swap`: the paths are made absolute here (the supervisor runs elsewhere) and
-/// checked before the request is sent.
-fn swap_cli(
-    prefix: &str,
-    name: &str,
-    binary: Option<PathBuf>,
-    config: Option<PathBuf>,
-    tolerance: f64,
-) -> Result<(), Box<dyn std::error::Error>> {
-    use ipc_types::control::{command, put_text, text, ControlRequest};
-    if !(tolerance > 0.0 && tolerance < 1.0) {
-        return Err("--tolerance must be within 0..1".into());
-    }
-    let absolute = |p: PathBuf, what: &str| -> Result<String, Box<dyn std::error::Error>> {
-        let p = std::fs::canonicalize(&p).map_err(|e| format!("--{what} {}: {e}", p.display()))?;
-        Ok(p.display().to_string())
-    };
-    let mut req = ControlRequest {
-        command: command::SWAP,
-        tolerance,
-        ..Default::default()
-    };
-    put_text(&mut req.name, name);
-    if let Some(b) = binary {
-        put_text(&mut req.binary, &absolute(b, "binary")?);
-    }
-    if let Some(c) = config {
-        put_text(&mut req.config, &absolute(c, "config")?);
-    }
-    let t0 = std::time::Instant::now();
-    let resp = supervisor::control(prefix, req, Duration::from_secs(60))?;
-    println!("teleimp swap {name}:\n{}", text(&resp.message));
-    println!(
-        "teleimp swap: done in {:.1} ms",
-        t0.elapsed().as_secs_f64() * 1e3
-    );
-    Ok(())
 }
 
 fn main() -> ExitCode {

@@ -2,12 +2,15 @@
 //! health, restarts and log) and each process's newest heartbeat.
 
 use std::collections::HashMap;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
+use iceoryx2::prelude::CallbackProgression;
 use ipc_types::control::{command, health, text, ControlRequest, ProcessRecord};
+use ipc_types::services::HEARTBEAT;
 use ipc_types::{monotonic_ns, process_state, Heartbeat};
-
-use crate::supervisor::{heartbeats_for, request, SHORT_REQUEST};
+use teleimp_runtime::Context;
+use teleimp_supervisor::alive;
+use teleimp_supervisor::client::{request, SHORT_REQUEST};
 
 pub fn status(prefix: &str) -> Result<(), Box<dyn std::error::Error>> {
     let req = ControlRequest {
@@ -89,4 +92,29 @@ fn details(h: &Heartbeat) -> String {
         .map(|(name, v)| format!("{} {v}", name.replace('_', " ")))
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// Newest heartbeat per pid seen within `window`, of processes still alive.
+fn heartbeats_for(
+    ctx: &Context,
+    window: Duration,
+) -> Result<HashMap<u64, Heartbeat>, Box<dyn std::error::Error>> {
+    let sub = ctx.subscriber::<Heartbeat>(&HEARTBEAT)?;
+    let waitset = ctx.waitset()?;
+    let _g = waitset
+        .attach_notification(&sub)
+        .map_err(|e| format!("cannot attach to the WaitSet: {e:?}"))?;
+    let mut seen = HashMap::new();
+    let end = Instant::now() + window;
+    while let Some(left) = end.checked_duration_since(Instant::now()) {
+        waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
+            .map_err(|e| format!("WaitSet failed: {e:?}"))?;
+        sub.receive_all(|hb| {
+            seen.insert(hb.pid, *hb);
+        })?;
+    }
+    // Heartbeats of processes that have exited since are not news.
+    seen.retain(|pid, _| alive(*pid));
+    Ok(seen)
 }

@@ -1,0 +1,4 @@
+//! The supervisor's error type.
+
+/// A message for the operator: what failed and why.
+pub type Error = Box<dyn std::error::Error>;

@@ -1,0 +1,470 @@
+//! `teleimp swap NAME`: replaces a `hot_swap` process under the running graph without a
+//! gap in its stream.
+//!
+//! 1. standby start: the candidate starts with `--standby`; it warms up (the estimator:
+//!    its filters from the EMG history) and computes every sample, publishing on the
+//!    standby stream only;
+//! 2. warm-up: the supervisor compares the candidate's samples with the running ones of
+//!    the same seq until [`WARM_MATCHES`] in a row agree within the tolerance;
+//! 3. handover at a seq boundary S a little ahead of both: the old instance publishes up
+//!    to S, the candidate from S + 1, so the consumers see one stream without a gap or a
+//!    repeat, each sample carrying its producer's instance id;
+//! 4. the candidate is promoted into the slot, and the old instance is stopped.
+//!
+//! A candidate that exits, stays silent or does not agree is stopped and the old instance
+//! keeps publishing. Every step is timed and reported.
+//!
+//! The steps are the same for every process; what is the process's own (its streams, how
+//! two samples compare, the command that moves the window) is a [`HotSwapStream`], chosen
+//! by the program's file name ([`HotSwaps::open`]). The decisions are in [`decide`]; the
+//! slot is changed only through [`Sup`]'s slot methods.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::{ipc, WaitSet};
+use ipc_types::control::{text, ControlRequest};
+use ipc_types::{process_state, Sample};
+use teleimp_runtime::handover::Window;
+use teleimp_runtime::{Context, Subscriber};
+
+use crate::child::describe;
+use crate::error::Error;
+use crate::logs;
+use crate::supervise::{Candidate, Ports, Sup};
+
+pub mod decide;
+mod estimator;
+mod stream;
+
+use decide::{Agreement, Handover, Matcher, Running, WarmUp, WARM_MATCHES};
+use stream::{HotSwapStream, SwapSample};
+
+/// Running samples kept for matching (two seconds at 1 kHz).
+const KEEP: u64 = 2000;
+/// How long the handover may take to show the candidate's first sample on the main stream.
+const HANDOVER_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The hot-swappable processes of the graph, each with its stream, opened once.
+pub struct HotSwaps {
+    streams: Vec<(String, Box<dyn Swappable>)>,
+}
+
+impl HotSwaps {
+    /// Opens the stream of every `hot_swap` slot whose program has one: the program is
+    /// the file name of the graph's `binary` (so a swap to another build keeps it).
+    pub fn open(sup: &Sup) -> Result<Self, Error> {
+        let mut streams = Vec::new();
+        for slot in sup.slots().iter().filter(|s| s.spec().hot_swap) {
+            if let Some(stream) = open_stream(&program(&slot.spec().binary), sup.context())? {
+                streams.push((slot.name().to_string(), stream));
+            }
+        }
+        Ok(Self { streams })
+    }
+
+    /// Runs a SWAP request; the answer is the timeline (also when it failed: `Err`).
+    pub fn swap(
+        &self,
+        sup: &mut Sup,
+        ports: &Ports,
+        req: &ControlRequest,
+    ) -> Result<String, String> {
+        let mut tl = Timeline {
+            t0: Instant::now(),
+            lines: Vec::new(),
+        };
+        match self
+            .plan(sup, req)
+            .and_then(|(plan, s)| s.run(sup, ports, &plan, &mut tl))
+        {
+            Ok(()) => Ok(tl.lines.join("\n")),
+            Err(e) => {
+                tl.at(&format!("swap failed: {e}"));
+                Err(tl.lines.join("\n"))
+            }
+        }
+    }
+
+    /// The swap `req` asks for, checked, and the stream it hands over.
+    fn plan(&self, sup: &Sup, req: &ControlRequest) -> Result<(Plan, &dyn Swappable), Error> {
+        let name = text(&req.name);
+        let i = sup.slot_index(&name)?;
+        let slot = sup.slot(i);
+        decide::swappable(&name, slot.spec().hot_swap, slot.running(), slot.health())?;
+        let stream = self
+            .streams
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, s)| s.as_ref())
+            .ok_or_else(|| {
+                format!(
+                    "{name} has hot_swap = true, but its program {} has no hot-swap stream \
+                     (known: {})",
+                    program(&slot.spec().binary),
+                    HOT_SWAPPABLE.join(", ")
+                )
+            })?;
+        let binary = match text(&req.binary) {
+            b if b.is_empty() => slot.binary().to_path_buf(),
+            b => PathBuf::from(b),
+        };
+        let args = match text(&req.config) {
+            c if c.is_empty() => slot.args().to_vec(),
+            c => decide::with_config(slot.args(), &c, stream.config_flags()),
+        };
+        let plan = Plan {
+            slot: i,
+            name,
+            binary,
+            args,
+            tolerance: decide::tolerance(req.tolerance)?,
+            timeout: Duration::from_secs_f64(sup.settings().swap_timeout_s),
+            old_pid: slot.pid(),
+            old_instance: slot.instance(),
+            log: slot.log().to_path_buf(),
+        };
+        Ok((plan, stream))
+    }
+}
+
+/// The file name of a graph's `binary`.
+fn program(binary: &str) -> String {
+    Path::new(binary)
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// The programs [`open_stream`] knows.
+const HOT_SWAPPABLE: [&str; 1] = [estimator::PROGRAM];
+
+/// The stream of `program`, opened, if it is hot-swappable. A new hot-swappable process:
+/// its [`HotSwapStream`] here and in [`HOT_SWAPPABLE`].
+fn open_stream(program: &str, ctx: &Context) -> Result<Option<Box<dyn Swappable>>, Error> {
+    Ok(match program {
+        estimator::PROGRAM => {
+            Some(Box::new(estimator::Estimator::open(ctx)?) as Box<dyn Swappable>)
+        }
+        _ => None,
+    })
+}
+
+/// One swap, checked: what replaces what.
+struct Plan {
+    slot: usize,
+    name: String,
+    binary: PathBuf,
+    args: Vec<String>,
+    tolerance: f64,
+    timeout: Duration,
+    /// The running instance: its pid and id.
+    old_pid: u64,
+    old_instance: u64,
+    log: PathBuf,
+}
+
+/// A [`HotSwapStream`] as the swap holds it (whatever its sample type).
+trait Swappable {
+    fn config_flags(&self) -> &'static [&'static str];
+    fn run(
+        &self,
+        sup: &mut Sup,
+        ports: &Ports,
+        plan: &Plan,
+        tl: &mut Timeline,
+    ) -> Result<(), Error>;
+}
+
+impl<S: HotSwapStream> Swappable for S {
+    fn config_flags(&self) -> &'static [&'static str] {
+        S::CONFIG_FLAGS
+    }
+    fn run(
+        &self,
+        sup: &mut Sup,
+        ports: &Ports,
+        plan: &Plan,
+        tl: &mut Timeline,
+    ) -> Result<(), Error> {
+        swap_with(self, sup, ports, plan, tl)
+    }
+}
+
+/// The swap's events with their time since the standby start.
+struct Timeline {
+    t0: Instant,
+    lines: Vec<String>,
+}
+
+impl Timeline {
+    fn at(&mut self, what: &str) {
+        let line = format!("+{:>6.1} ms  {what}", self.t0.elapsed().as_secs_f64() * 1e3);
+        println!("  swap {line}");
+        self.lines.push(line);
+    }
+}
+
+/// The two streams as the supervisor sees them during a swap.
+struct Streams<S: HotSwapStream> {
+    main: Subscriber<S::Sample>,
+    standby: Subscriber<S::Sample>,
+    seen: Matcher<S::Sample>,
+}
+
+impl<S: HotSwapStream> Streams<S> {
+    /// Takes in what arrived: every main sample, the standby samples of `candidate`.
+    fn drain(&mut self, candidate: u64) -> Result<(), Error> {
+        let seen = &mut self.seen;
+        self.main
+            .receive_all(|s| seen.running(s.header().seq, *s))?;
+        self.standby.receive_all(|s| {
+            if s.instance() == candidate {
+                seen.candidate(s.header().seq, *s);
+            }
+        })?;
+        seen.prune();
+        Ok(())
+    }
+}
+
+/// The swap of `plan` with `stream`.
+fn swap_with<S: HotSwapStream>(
+    stream: &S,
+    sup: &mut Sup,
+    ports: &Ports,
+    plan: &Plan,
+    tl: &mut Timeline,
+) -> Result<(), Error> {
+    let (name, old_pid, old_instance) = (&plan.name, plan.old_pid, plan.old_instance);
+    // Listening before the candidate starts, so none of its samples is missed.
+    let (main, standby) = stream.subscribe(sup.context())?;
+    let mut streams = Streams::<S> {
+        main,
+        standby,
+        seen: Matcher::new(KEEP),
+    };
+    let ws = sup.context().waitset()?;
+    let _guards = ports.attach(&ws)?;
+    tl.t0 = Instant::now();
+    let mut candidate = sup.spawn_candidate(plan.slot, plan.binary.clone(), plan.args.clone())?;
+    let (pid, instance) = (candidate.pid(), candidate.instance());
+    tl.at(&format!(
+        "standby start: {name} instance {instance}, pid {pid} ({} {}); running: instance \
+         {old_instance}, pid {old_pid}",
+        plan.binary.display(),
+        plan.args.join(" ")
+    ));
+
+    let mut attempt = Attempt {
+        stream,
+        ports,
+        ws: &ws,
+        plan,
+        tl: &mut *tl,
+        streams: &mut streams,
+        candidate: &mut candidate,
+    };
+    let outcome = attempt.warm_up(sup).and_then(|()| attempt.hand_over(sup));
+    if let Err(e) = outcome {
+        let how = sup.retire(&format!("{name} (candidate)"), candidate.into_child());
+        tl.at(&format!(
+            "candidate stopped ({how}); instance {old_instance} (pid {old_pid}) keeps running"
+        ));
+        return Err(e);
+    }
+
+    // The candidate is the process of the slot now; what the slot held is stopped.
+    let running = Running::of(sup.slot(plan.slot).pid(), old_pid);
+    let t_stop = Instant::now();
+    let previous = sup.promote(plan.slot, candidate);
+    let stopped = previous.map(|old| sup.retire(&format!("{name} (instance {old_instance})"), old));
+    let ms = t_stop.elapsed().as_secs_f64() * 1e3;
+    tl.at(&match (running, stopped) {
+        (Running::Same, Some(how)) => {
+            format!("old stop: instance {old_instance} (pid {old_pid}) {how} after {ms:.1} ms")
+        }
+        (_, Some(how)) => format!(
+            "old stop: instance {old_instance} (pid {old_pid}) had ended; its restart {how} \
+             after {ms:.1} ms"
+        ),
+        (_, None) => format!("old stop: instance {old_instance} (pid {old_pid}) had ended"),
+    });
+    logs::note(
+        &plan.log,
+        &format!(
+            "swap: instance {old_instance} (pid {old_pid}) replaced by instance {instance} \
+             (pid {pid})"
+        ),
+    );
+    tl.at(&format!(
+        "swap done: {name} is instance {instance} (pid {pid})"
+    ));
+    Ok(())
+}
+
+/// One candidate's way from standby to taking over, with what it needs on the way.
+struct Attempt<'a, S: HotSwapStream> {
+    stream: &'a S,
+    ports: &'a Ports,
+    ws: &'a WaitSet<ipc::Service>,
+    plan: &'a Plan,
+    tl: &'a mut Timeline,
+    streams: &'a mut Streams<S>,
+    candidate: &'a mut Candidate,
+}
+
+impl<S: HotSwapStream> Attempt<'_, S> {
+    /// Waits until the candidate agrees with the running instance.
+    fn warm_up(&mut self, sup: &mut Sup) -> Result<(), Error> {
+        let (pid, instance) = (self.candidate.pid(), self.candidate.instance());
+        let mut agreement = Agreement::new(self.plan.tolerance, WARM_MATCHES);
+        let (mut heard, mut matched) = (false, false);
+        let mut verdict = WarmUp::Wait;
+        let mut exit = String::new();
+        let done = sup.wait_for(self.ports, self.ws, self.plan.timeout, |sup| {
+            let ended = self.candidate.try_wait()?;
+            let running = Running::of(sup.slot(self.plan.slot).pid(), self.plan.old_pid);
+            if let Some(status) = ended {
+                exit = describe(&status);
+            } else if running == Running::Same {
+                if !heard {
+                    if let Some((hb, _)) = sup.heard_from(pid) {
+                        heard = true;
+                        self.tl.at(&format!(
+                            "first heartbeat of the candidate ({})",
+                            process_state::name(hb.state)
+                        ));
+                    }
+                }
+                self.streams.drain(instance)?;
+                for rel in self
+                    .streams
+                    .seen
+                    .matches(|c, r| self.stream.difference(c, r))
+                {
+                    if !matched {
+                        matched = true;
+                        self.tl.at(&format!(
+                            "warm-up: first {} matched with the running one (rel. difference \
+                             {rel:.2e})",
+                            S::SAMPLE
+                        ));
+                    }
+                    agreement.add(rel);
+                }
+            }
+            verdict = decide::warm_up(ended.is_some(), running, agreement.agreed());
+            Ok(verdict != WarmUp::Wait)
+        })?;
+        match verdict {
+            WarmUp::CandidateEnded => {
+                return Err(format!(
+                    "the candidate {exit} during warm-up; its log {}:\n    {}",
+                    self.plan.log.display(),
+                    logs::tail(&self.plan.log, 4)
+                )
+                .into())
+            }
+            WarmUp::RunningEnded => {
+                return Err("the running instance ended during the swap".into());
+            }
+            WarmUp::Ready | WarmUp::Wait => {}
+        }
+        if let Some(why) = sup.stop_reason() {
+            return Err(format!("the graph is stopping ({why})").into());
+        }
+        if !done {
+            return Err(format!(
+                "the candidate did not agree with the running instance within {:.1} s ({}; \
+                 last relative difference {:.2e}, tolerance {:.1e})",
+                self.plan.timeout.as_secs_f64(),
+                if heard {
+                    "heartbeat seen"
+                } else {
+                    "no heartbeat"
+                },
+                agreement.last,
+                self.plan.tolerance
+            )
+            .into());
+        }
+        self.tl.at(&format!(
+            "warm-up done: {WARM_MATCHES} {}s in a row within {:.1e} (worst {:.2e})",
+            S::SAMPLE,
+            self.plan.tolerance,
+            agreement.worst_in_run
+        ));
+        Ok(())
+    }
+
+    /// Moves the main stream from the old instance to the new one at a boundary ahead of
+    /// both.
+    fn hand_over(&mut self, sup: &mut Sup) -> Result<(), Error> {
+        let (old, new) = (self.plan.old_instance, self.candidate.instance());
+        self.streams.drain(new)?;
+        let boundary = decide::boundary(
+            self.streams.seen.newest_running(),
+            self.streams.seen.newest_candidate(),
+        );
+        let (old_window, new_window) = Window::handover(boundary);
+        self.stream.send_window(old, old_window)?;
+        self.stream.send_window(new, new_window)?;
+        self.tl.at(&format!(
+            "handover: instance {old} publishes up to seq {boundary}, instance {new} from {}",
+            boundary + 1
+        ));
+        let mut exit = None;
+        let passed = sup.wait_for(self.ports, self.ws, HANDOVER_TIMEOUT, |_| {
+            if let Some(status) = self.candidate.try_wait()? {
+                exit = Some(describe(&status));
+                return Ok(true);
+            }
+            self.streams.drain(new)?;
+            Ok(self.streams.seen.newest_running() > boundary)
+        })?;
+        let taken = self.streams.seen.running_after(boundary).copied();
+        let last_old = self.streams.seen.running_at(boundary).copied();
+        let first_after = taken.map(|t| (t.header().seq, t.instance()));
+        let failed = match decide::handover(exit.is_some(), passed, first_after, new) {
+            Handover::Done => None,
+            Handover::CandidateEnded => Some(format!(
+                "the candidate {} during the handover",
+                exit.unwrap_or_default()
+            )),
+            Handover::NothingAfterBoundary => Some(format!(
+                "no {} after the boundary within {} s",
+                S::SAMPLE,
+                HANDOVER_TIMEOUT.as_secs()
+            )),
+            Handover::OldMissedBoundary { seq, instance } => Some(format!(
+                "seq {seq} came from instance {instance} (the old instance missed the boundary)"
+            )),
+        };
+        if let Some(f) = failed {
+            // Back to the old instance: a gap is possible, a repeat is not.
+            self.stream.send_window(old, Window::ALL)?;
+            self.stream.send_window(new, Window::NONE)?;
+            return Err(f.into());
+        }
+        let taken = taken.expect("a done handover has a sample after the boundary");
+        let detail = match last_old {
+            Some(o) if taken.header().seq == boundary + 1 => format!(
+                "seq {} from instance {}, seq {} from instance {new}: {:.3} ms apart, relative \
+                 difference {:.2e}",
+                o.header().seq,
+                o.instance(),
+                taken.header().seq,
+                taken.header().stamp_ns.saturating_sub(o.header().stamp_ns) as f64 * 1e-6,
+                self.stream.difference(&taken, &o)
+            ),
+            _ => format!(
+                "first {} of instance {new} is seq {} (seq {boundary} not seen)",
+                S::SAMPLE,
+                taken.header().seq
+            ),
+        };
+        self.tl.at(&format!("handover done: {detail}"));
+        Ok(())
+    }
+}
