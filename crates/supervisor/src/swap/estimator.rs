@@ -6,9 +6,9 @@
 use ipc_types::services::{ESTIMATOR_CONTROL, STIFFNESS, STIFFNESS_STANDBY};
 use ipc_types::{EstimatorCommand, StiffnessEstimate};
 use teleimp_runtime::handover::Window;
-use teleimp_runtime::{Context, Publisher, Subscriber};
+use teleimp_runtime::{Context, Publisher};
 
-use super::stream::{HotSwapStream, SwapSample};
+use super::stream::{HotSwapStream, SwapSample, Taps};
 use crate::error::Error;
 
 /// The program whose stream this is (the file name of the graph's `binary`).
@@ -38,14 +38,11 @@ impl HotSwapStream for Estimator {
     // `--calibration` is the estimator's older name of `--config`.
     const CONFIG_FLAGS: &'static [&'static str] = &["--config", "--calibration"];
 
-    fn subscribe(
-        &self,
-        ctx: &Context,
-    ) -> Result<(Subscriber<StiffnessEstimate>, Subscriber<StiffnessEstimate>), Error> {
-        Ok((
-            ctx.subscriber(&STIFFNESS)?,
-            ctx.subscriber(&STIFFNESS_STANDBY)?,
-        ))
+    fn subscribe(&self, ctx: &Context) -> Result<Taps<StiffnessEstimate>, Error> {
+        Ok(Taps {
+            main: ctx.subscriber(&STIFFNESS)?,
+            standby: ctx.subscriber(&STIFFNESS_STANDBY)?,
+        })
     }
 
     fn difference(&self, candidate: &StiffnessEstimate, running: &StiffnessEstimate) -> f64 {

@@ -26,7 +26,7 @@ use iceoryx2::prelude::{ipc, WaitSet};
 use ipc_types::control::{text, ControlRequest};
 use ipc_types::{process_state, Sample};
 use teleimp_runtime::handover::Window;
-use teleimp_runtime::{Context, Subscriber};
+use teleimp_runtime::Context;
 
 use crate::child::describe;
 use crate::error::Error;
@@ -38,7 +38,7 @@ mod estimator;
 mod stream;
 
 use decide::{Agreement, Handover, Matcher, Running, WarmUp, WARM_MATCHES};
-use stream::{HotSwapStream, SwapSample};
+use stream::{HotSwapStream, SwapSample, Taps};
 
 /// Running samples kept for matching (two seconds at 1 kHz).
 const KEEP: u64 = 2000;
@@ -207,8 +207,7 @@ impl Timeline {
 
 /// The two streams as the supervisor sees them during a swap.
 struct Streams<S: HotSwapStream> {
-    main: Subscriber<S::Sample>,
-    standby: Subscriber<S::Sample>,
+    taps: Taps<S::Sample>,
     seen: Matcher<S::Sample>,
 }
 
@@ -216,9 +215,10 @@ impl<S: HotSwapStream> Streams<S> {
     /// Takes in what arrived: every main sample, the standby samples of `candidate`.
     fn drain(&mut self, candidate: u64) -> Result<(), Error> {
         let seen = &mut self.seen;
-        self.main
+        self.taps
+            .main
             .receive_all(|s| seen.running(s.header().seq, *s))?;
-        self.standby.receive_all(|s| {
+        self.taps.standby.receive_all(|s| {
             if s.instance() == candidate {
                 seen.candidate(s.header().seq, *s);
             }
@@ -238,10 +238,8 @@ fn swap_with<S: HotSwapStream>(
 ) -> Result<(), Error> {
     let (name, old_pid, old_instance) = (&plan.name, plan.old_pid, plan.old_instance);
     // Listening before the candidate starts, so none of its samples is missed.
-    let (main, standby) = stream.subscribe(sup.context())?;
     let mut streams = Streams::<S> {
-        main,
-        standby,
+        taps: stream.subscribe(sup.context())?,
         seen: Matcher::new(KEEP),
     };
     let ws = sup.context().waitset()?;

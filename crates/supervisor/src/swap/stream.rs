@@ -14,6 +14,14 @@ pub trait SwapSample: ipc_types::Sample {
     fn instance(&self) -> u64;
 }
 
+/// A swap's two subscriptions of one stream.
+pub struct Taps<T: ipc_types::Sample> {
+    /// What the consumers read: the running instance's samples, then the candidate's.
+    pub main: Subscriber<T>,
+    /// What standby instances publish.
+    pub standby: Subscriber<T>,
+}
+
 /// A process's output stream that a swap hands over from the running instance to a
 /// standby candidate without a gap: the running instance publishes on the main service,
 /// a candidate started with `--standby` the same seqs on the standby service, and a
@@ -29,11 +37,8 @@ pub trait HotSwapStream {
     /// passes (the others are its aliases, replaced too).
     const CONFIG_FLAGS: &'static [&'static str];
 
-    /// Subscribes to the main and the standby stream: (main, standby).
-    fn subscribe(
-        &self,
-        ctx: &Context,
-    ) -> Result<(Subscriber<Self::Sample>, Subscriber<Self::Sample>), Error>;
+    /// Subscribes to the main and the standby stream.
+    fn subscribe(&self, ctx: &Context) -> Result<Taps<Self::Sample>, Error>;
     /// How far a candidate's sample is from the running one of the same seq, relative to
     /// the running one (0: the same); compared with the swap's tolerance.
     fn difference(&self, candidate: &Self::Sample, running: &Self::Sample) -> f64;
