@@ -33,6 +33,7 @@ use teleimp_bridge::{
     robot_state, select_targets, Config, Controller, Inputs, Mode, Remote, Targets,
 };
 use teleimp_fri::{Measurement, State, CMD_SIZE};
+use teleimp_runtime::log_limit::LogLimit;
 use teleimp_runtime::{config, shutdown, Polled, ProcessArgs, Subscriber};
 
 /// fri-bridge: the FRI remote between the robot (or robot-sim) and the solvers.
@@ -138,7 +139,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut tx = [0u8; CMD_SIZE];
     let mut counters = FriBridgeCounters::default();
     let mut targets: [Option<JointTarget>; 2] = [None; 2];
-    let mut last_error_report = 0u64;
+    // One line a second about ignored datagrams, with the total so far.
+    let mut bad_log = LogLimit::new(1);
     // previous-tick: the last robot/state published (its origin, when, in command mode).
     let mut previous_state: Option<(u64, u64, bool)> = None;
     // Read after each answer for the next one (see below).
@@ -169,8 +171,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 }
                 Err(e) => {
                     counters.bad_datagrams += 1;
-                    if r.read_ns.saturating_sub(last_error_report) > 1_000_000_000 {
-                        last_error_report = r.read_ns;
+                    if bad_log.allow(r.read_ns).is_some() {
                         eprintln!(
                             "{name}: ignored datagram from {}: {e} ({} ignored so far)",
                             r.from, counters.bad_datagrams

@@ -15,6 +15,7 @@
 //! - [`ProcessArgs`]: the command-line flags every process shares;
 //! - [`clock::SampleClock`]: the absolute-time sample clock of the acquisition processes;
 //! - [`handover`]: the hot-swap handover window of a stream between two instances.
+//! - [`log_limit`]: at most a few log lines of one kind per second.
 //!
 //! It is not for algorithms (those live in the pure crates) nor for the layout of the
 //! samples (that is `ipc-types`).
@@ -25,6 +26,7 @@ pub use teleimp_config as config;
 pub mod handover;
 mod heartbeat;
 mod ipc;
+pub mod log_limit;
 pub mod node;
 pub mod realtime;
 mod request;
