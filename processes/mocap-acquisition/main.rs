@@ -91,14 +91,11 @@ impl OpenSource for Mocap {
     fn open(args: Args) -> Result<Opened<Self>, Error> {
         let (source, describe) = match args.stream.source {
             Kind::Sim => {
-                let (scenario, origin): (Scenario, _) = config::load_or_builtin(
+                let scenario: Scenario = config::load_or_builtin(
                     args.scenario.as_deref(),
                     teleimp_sim::PEG_IN_HOLE_TOML,
                     "configs/scenarios/peg_in_hole.toml",
                 )?;
-                scenario
-                    .validate()
-                    .map_err(|(key, reason)| config::invalid(&origin, key, reason))?;
                 if !(args.start_height > 0.0 && args.start_height < 0.5) {
                     return Err(format!(
                         "--start-height {} m: must be within 0..0.5",

@@ -51,20 +51,25 @@ pub fn load<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
     parse(&text, path)
 }
 
-/// Loads `path`, or without one the built-in `text` of the file `builtin_name` (shipped
-/// in configs/); returns the value and the origin to name in later messages.
-pub fn load_or_builtin<T: DeserializeOwned>(
+/// Loads and validates `path`, or without one the built-in `text` of the file
+/// `builtin_name` (shipped in configs/), which passes the same validation.
+pub fn load_or_builtin<T>(
     path: Option<&Path>,
     text: &str,
     builtin_name: &str,
-) -> Result<(T, PathBuf), ConfigError> {
-    match path {
-        Some(p) => Ok((load(p)?, p.to_path_buf())),
+) -> Result<T, ConfigError>
+where
+    T: DeserializeOwned + Validate,
+{
+    let (value, origin) = match path {
+        Some(p) => (load::<T>(p)?, p.to_path_buf()),
         None => {
             let origin = PathBuf::from(format!("<built-in {builtin_name}>"));
-            Ok((parse(text, &origin)?, origin))
+            (parse::<T>(text, &origin)?, origin)
         }
-    }
+    };
+    value.validate().map_err(|e| e.at(&origin))?;
+    Ok(value)
 }
 
 /// Parses `text` as if read from `origin` (used for messages only).
@@ -296,6 +301,13 @@ mod tests {
             "<built-in defaults of x>: key 'rate': must be positive"
         );
         assert_eq!(Invalid::new("f_0", "r").within("switch").key, "switch.f_0");
+        let e = load_or_builtin::<Ranged>(None, "rate = -1.0\n", "r.toml").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "<built-in r.toml>: key 'rate': must be positive"
+        );
+        let r = load_or_builtin::<Ranged>(Some(&good), "rate = -1.0\n", "r.toml");
+        assert_eq!(r.unwrap(), Ranged { rate: 2.0 });
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

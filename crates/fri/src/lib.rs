@@ -11,7 +11,8 @@
 //!   never as a panic;
 //! - the wrapping `u16` sequence-counter arithmetic ([`seq_next`], [`seq_diff`]);
 //! - the robot side of the session as a pure state machine ([`robot`]): which
-//!   answers were in time, the resulting quality, monitor <-> command mode;
+//!   answers were in time, the resulting quality, monitor <-> command mode (its
+//!   thresholds read from TOML and validated with teleimp-config);
 //! - the LWR 4+'s joint limits and the ranges its commands accept ([`limits`]).
 //!
 //! What it is not for: no sockets, no clocks or sleeping, no robot dynamics and

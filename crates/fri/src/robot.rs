@@ -7,10 +7,15 @@
 //! measurement is due; otherwise it is a miss. A miss whose answer arrives later is "late",
 //! one whose answer never arrives is "missing".
 
+use serde::{de::Error as _, Deserialize, Deserializer};
+use teleimp_config::{Invalid, Validate};
+
 use crate::{flags, Command, ControlMode, Quality, State};
 
-/// When quality rises and falls, and when command mode starts and stops.
-#[derive(Debug, Clone, PartialEq)]
+/// When quality rises and falls, and when command mode starts and stops (robot-sim's
+/// `[quality]` table).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct QualityThresholds {
     /// Cycles over which misses are counted.
     pub window: usize,
@@ -23,8 +28,21 @@ pub struct QualityThresholds {
     /// Consecutive PERFECT cycles in monitor mode before the (simulated) KRL program calls
     /// friStart and the robot enters command mode.
     pub command_after_perfect_cycles: u32,
-    /// Command mode is left (and the robot stopped) when quality falls below this.
+    /// Command mode is left (and the robot stopped) when quality falls below this: "ok" or
+    /// "perfect" in a file.
+    #[serde(deserialize_with = "command_quality")]
     pub min_command_quality: Quality,
+}
+
+/// The quality command mode needs, as a file names it.
+fn command_quality<'de, D: Deserializer<'de>>(d: D) -> Result<Quality, D::Error> {
+    match String::deserialize(d)?.as_str() {
+        "ok" => Ok(Quality::Ok),
+        "perfect" => Ok(Quality::Perfect),
+        other => Err(D::Error::custom(format!(
+            "'{other}' is not 'ok' or 'perfect'"
+        ))),
+    }
 }
 
 impl Default for QualityThresholds {
@@ -40,28 +58,33 @@ impl Default for QualityThresholds {
     }
 }
 
-impl QualityThresholds {
-    /// Checks the thresholds are ordered and the window non-empty.
-    pub fn validate(&self) -> Result<(), String> {
+/// The thresholds are ordered and the window non-empty; a refusal names the whole table.
+impl Validate for QualityThresholds {
+    fn validate(&self) -> Result<(), Invalid> {
         if self.window == 0 || self.window > 10_000 {
-            return Err(format!(
-                "window must be 1..=10000 cycles, not {}",
-                self.window
+            return Err(Invalid::new(
+                "",
+                format!("window must be 1..=10000 cycles, not {}", self.window),
             ));
         }
         if !(self.perfect_max_misses <= self.ok_max_misses
             && self.ok_max_misses <= self.bad_max_misses
             && self.bad_max_misses < self.window)
         {
-            return Err(format!(
-                "need perfect_max_misses <= ok_max_misses <= bad_max_misses < window, got {} {} \
-                 {} {}",
-                self.perfect_max_misses, self.ok_max_misses, self.bad_max_misses, self.window
+            return Err(Invalid::new(
+                "",
+                format!(
+                    "need perfect_max_misses <= ok_max_misses <= bad_max_misses < window, got \
+                     {} {} {} {}",
+                    self.perfect_max_misses, self.ok_max_misses, self.bad_max_misses, self.window
+                ),
             ));
         }
         Ok(())
     }
+}
 
+impl QualityThresholds {
     fn quality(&self, misses: usize) -> Quality {
         if misses <= self.perfect_max_misses {
             Quality::Perfect
@@ -479,5 +502,18 @@ mod tests {
             ..Default::default()
         };
         assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn command_quality_is_ok_or_perfect() {
+        let parse = |text: &str| {
+            teleimp_config::parse::<QualityThresholds>(text, std::path::Path::new("q.toml"))
+        };
+        let t = parse("min_command_quality = \"perfect\"\n").unwrap();
+        assert_eq!(t.min_command_quality, Quality::Perfect);
+        assert_eq!(parse("").unwrap(), QualityThresholds::default());
+        let e = parse("min_command_quality = \"bad\"\n").unwrap_err();
+        assert_eq!(e.key, "min_command_quality");
+        assert!(e.reason.contains("is not 'ok' or 'perfect'"), "{e}");
     }
 }

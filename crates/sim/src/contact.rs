@@ -12,6 +12,7 @@ use core::ops::AddAssign;
 
 use nalgebra::{Isometry3, Point3, Vector3, Vector6};
 use serde::Deserialize;
+use teleimp_config::{Invalid, Validate};
 
 use crate::robot::Environment;
 
@@ -48,10 +49,9 @@ pub struct Scenario {
     pub contact: ContactConfig,
 }
 
-impl Scenario {
-    /// Checks the values beyond their types; Err names the key.
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let bad = |k: &str, r: &str| Err((k.to_string(), r.to_string()));
+impl Validate for Scenario {
+    fn validate(&self) -> Result<(), Invalid> {
+        let bad = |k: &str, r: &str| Err(Invalid::new(k, r));
         let h = &self.hole;
         if !h.position.iter().all(|v| v.is_finite()) {
             return bad("hole.position", "must be finite");

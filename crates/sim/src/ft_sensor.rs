@@ -12,15 +12,30 @@
 //! flange. The weight and inertia of the tool are not in the reading (the dynamics carry
 //! them as the flange payload): the sensor reads as one whose tool load is compensated.
 
+use std::net::{IpAddr, Ipv4Addr};
+
 use nalgebra::{Isometry3, Vector6};
+use serde::Deserialize;
+use teleimp_config::{Invalid, Validate};
+use teleimp_netft::Scale;
 
 use crate::operator::Rng;
 
-/// Bias and noise of the sensor.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The sensor's bias and noise, its calibration, and where robot-sim serves it as a Net
+/// F/T over RDT (robot-sim's `[netft]` table).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct FtSensorConfig {
+    /// Loopback address of the RDT server.
+    pub address: IpAddr,
+    /// Its UDP port; 0: no server.
+    pub port: u16,
+    /// The sensor's calibration: counts per N and per N·m.
+    pub counts_per_force: f64,
+    pub counts_per_torque: f64,
     /// Constant offset of the reading, N (fx fy fz) and N·m (tx ty tz).
-    pub bias: [f64; 6],
+    pub bias_force: [f64; 3],
+    pub bias_torque: [f64; 3],
     /// Standard deviation of the noise of each force axis, N.
     pub noise_force: f64,
     /// Standard deviation of the noise of each torque axis, N·m.
@@ -32,11 +47,61 @@ pub struct FtSensorConfig {
 impl Default for FtSensorConfig {
     fn default() -> Self {
         Self {
-            bias: [2.0, -1.5, 3.0, 0.05, -0.04, 0.03],
+            address: IpAddr::V4(Ipv4Addr::LOCALHOST),
+            port: teleimp_netft::PORT,
+            counts_per_force: teleimp_netft::DEFAULT_COUNTS_PER_UNIT,
+            counts_per_torque: teleimp_netft::DEFAULT_COUNTS_PER_UNIT,
+            bias_force: [2.0, -1.5, 3.0],
+            bias_torque: [0.05, -0.04, 0.03],
             noise_force: 0.05,
             noise_torque: 0.002,
             seed: 1,
         }
+    }
+}
+
+impl Validate for FtSensorConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if !self.address.is_loopback() {
+            return Err(Invalid::new(
+                "address",
+                "must be a loopback address (127.0.0.1 or ::1)",
+            ));
+        }
+        let per_unit = 1.0..=Scale::MAX_COUNTS_PER_UNIT;
+        if !per_unit.contains(&self.counts_per_force) {
+            return Err(Invalid::new("counts_per_force", "must be within 1..=1e9"));
+        }
+        if !per_unit.contains(&self.counts_per_torque) {
+            return Err(Invalid::new("counts_per_torque", "must be within 1..=1e9"));
+        }
+        let within = |v: &[f64; 3], max: f64| v.iter().all(|b| b.is_finite() && b.abs() <= max);
+        if !within(&self.bias_force, 1000.0) {
+            return Err(Invalid::new("bias_force", "must be within -1000..=1000 N"));
+        }
+        if !within(&self.bias_torque, 100.0) {
+            return Err(Invalid::new("bias_torque", "must be within -100..=100 Nm"));
+        }
+        if !(0.0..=10.0).contains(&self.noise_force) {
+            return Err(Invalid::new("noise_force", "must be within 0..=10 N"));
+        }
+        if !(0.0..=1.0).contains(&self.noise_torque) {
+            return Err(Invalid::new("noise_torque", "must be within 0..=1 Nm"));
+        }
+        Ok(())
+    }
+}
+
+impl FtSensorConfig {
+    /// The constant offset of each axis: force, then torque.
+    pub fn bias(&self) -> [f64; 6] {
+        let (f, t) = (self.bias_force, self.bias_torque);
+        [f[0], f[1], f[2], t[0], t[1], t[2]]
+    }
+
+    /// The counts per unit of its records.
+    pub fn scale(&self) -> Result<Scale, &'static str> {
+        Scale::new(self.counts_per_force, self.counts_per_torque)
     }
 }
 
@@ -68,9 +133,10 @@ impl FtSensor {
     pub fn read(&mut self, flange: &Isometry3<f64>, f_ext: &Vector6<f64>) -> [f64; 6] {
         let ideal = Self::ideal(flange, f_ext);
         let c = &self.config;
+        let bias = c.bias();
         core::array::from_fn(|i| {
             let sigma = if i < 3 { c.noise_force } else { c.noise_torque };
-            ideal[i] + c.bias[i] + sigma * self.rng.gaussian()
+            ideal[i] + bias[i] + sigma * self.rng.gaussian()
         })
     }
 }

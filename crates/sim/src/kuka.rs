@@ -8,36 +8,150 @@
 //! impedance, 3 joint impedance) into intData[0]. The change happens only in monitor mode;
 //! in command mode it is refused and counted. The measurement echoes the active mode in
 //! intData[0] and the refusals so far in intData[1].
+//!
+//! The controller's cycle is [`CycleClock`] (when measurements are due, its own overruns)
+//! and [`Kuka::end_cycle`], which reports what each cycle changed ([`CycleEnd`]) and adds
+//! it up ([`CycleTotals`]).
 
 use nalgebra::{
     Isometry3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3, Vector6,
 };
+use serde::Deserialize;
+use teleimp_config::{Invalid, Validate};
 use teleimp_fri::robot::{
     required_flags, Answer, ModeRequest, QualityThresholds, RobotSession, Transition,
 };
-use teleimp_fri::{flags, Command, ControlMode, Measurement, State};
+use teleimp_fri::{flags, Command, ControlMode, Measurement, Quality, State};
 
 use crate::robot::{Control, Environment, RobotSim};
 
 type V7 = SVector<f64, 7>;
 
-/// What the KRL program sets while FRI is not commanding: the gains the robot holds with.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What the KRL program sets while FRI is not commanding: the gains the robot holds with
+/// in monitor mode, per control mode (robot-sim's `[krl]` table). Damping values are ratios
+/// (FRI's normalised damping).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct KrlDefaults {
-    pub joint_stiffness: V7,
-    pub joint_damping: V7,
-    pub cart_stiffness: Vector6<f64>,
-    pub cart_damping: Vector6<f64>,
+    /// Nm/rad.
+    pub joint_stiffness: [f64; 7],
+    pub joint_damping: [f64; 7],
+    /// N/m (x, y, z), Nm/rad (about x, y, z).
+    pub cart_stiffness: [f64; 6],
+    pub cart_damping: [f64; 6],
 }
 
 impl Default for KrlDefaults {
     fn default() -> Self {
         Self {
-            joint_stiffness: V7::repeat(1000.0),
-            joint_damping: V7::repeat(0.7),
-            cart_stiffness: Vector6::new(2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0),
-            cart_damping: Vector6::repeat(0.7),
+            joint_stiffness: [1000.0; 7],
+            joint_damping: [0.7; 7],
+            cart_stiffness: [2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0],
+            cart_damping: [0.7; 6],
         }
+    }
+}
+
+impl Validate for KrlDefaults {
+    fn validate(&self) -> Result<(), Invalid> {
+        let stiffness = 0.0..=ranges::JOINT_STIFFNESS;
+        if !self.joint_stiffness.iter().all(|v| stiffness.contains(v)) {
+            return Err(Invalid::new(
+                "joint_stiffness",
+                "must be within 0..=5000 Nm/rad",
+            ));
+        }
+        let damping = 0.0..=ranges::DAMPING;
+        if !self
+            .joint_damping
+            .iter()
+            .chain(&self.cart_damping)
+            .all(|v| damping.contains(v))
+        {
+            return Err(Invalid::new("", "damping ratios must be within 0..=1"));
+        }
+        if !self
+            .cart_stiffness
+            .iter()
+            .all(|v| (0.0..=5000.0).contains(v))
+        {
+            return Err(Invalid::new("cart_stiffness", "must be within 0..=5000"));
+        }
+        Ok(())
+    }
+}
+
+/// What closing a cycle did ([`Kuka::end_cycle`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CycleEnd {
+    /// The session's change of state (command mode entered, or left for low quality).
+    pub transition: Transition,
+    /// The cycle had its answer in time.
+    pub answered: bool,
+    /// The robot left command mode during the cycle (low quality, a limit stop, a fault).
+    pub dropped_to_monitor: bool,
+    pub quality_changed: bool,
+    /// The simulation became non-finite: its state was reset and the robot stopped.
+    pub fault: bool,
+}
+
+/// What the closed cycles added up to since start (the session counts the answers).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct CycleTotals {
+    pub drops_to_monitor: u64,
+    pub quality_changes: u64,
+    pub sim_faults: u64,
+}
+
+/// The controller's cycle clock, on absolute time: each measurement due one period after
+/// the one before. A measurement sent more than a quarter period after it was due is the
+/// controller's own overrun (its host stalled; the remote is still judged from the moment
+/// it was actually sent). A controller that never stalls keeps its period: after an
+/// overrun the clock re-phases, the next measurement due a full period after the late one
+/// instead of early (or as a burst of catch-up ones), so the remote never gets a cycle
+/// much shorter than the period. Otherwise the clock stays on its ticks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CycleClock {
+    period_ns: u64,
+    due_ns: u64,
+    overruns: u64,
+}
+
+impl CycleClock {
+    /// The first measurement due one period after `start_ns`.
+    pub fn new(start_ns: u64, period_ns: u64) -> Self {
+        Self {
+            period_ns,
+            due_ns: start_ns + period_ns,
+            overruns: 0,
+        }
+    }
+
+    /// When the next measurement is due.
+    pub fn due_ns(&self) -> u64 {
+        self.due_ns
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Overruns so far.
+    pub fn overruns(&self) -> u64 {
+        self.overruns
+    }
+
+    /// The measurement due went out at `send_ns`, the controller having woken for it at
+    /// `woke_ns`: true if that was an overrun. Moves on to the next one.
+    pub fn sent(&mut self, woke_ns: u64, send_ns: u64) -> bool {
+        let overran = woke_ns > self.due_ns + self.period_ns / 4;
+        self.overruns += u64::from(overran);
+        self.due_ns = if overran {
+            send_ns + self.period_ns
+        } else {
+            self.due_ns + self.period_ns
+        };
+        overran
     }
 }
 
@@ -70,6 +184,9 @@ pub struct Kuka<E: Environment> {
     x_fri: Isometry3<f64>,
     control: Control,
     period_s: f64,
+    /// State and quality when the open cycle began.
+    opened: (State, Quality),
+    totals: CycleTotals,
 }
 
 fn frame_3x4(x: &Isometry3<f64>) -> [f32; 12] {
@@ -110,6 +227,8 @@ impl<E: Environment> Kuka<E> {
             x_fri: x,
             control: Control::Position { q_d: q },
             period_s,
+            opened: (State::Monitor, Quality::Unacceptable),
+            totals: CycleTotals::default(),
         };
         k.hold();
         k
@@ -117,6 +236,11 @@ impl<E: Environment> Kuka<E> {
 
     pub fn session(&self) -> &RobotSession {
         &self.session
+    }
+
+    /// What the cycles closed so far added up to.
+    pub fn totals(&self) -> CycleTotals {
+        self.totals
     }
 
     /// The control law in force now.
@@ -134,14 +258,14 @@ impl<E: Environment> Kuka<E> {
             ControlMode::Position | ControlMode::Other => Control::Position { q_d: self.q_krl },
             ControlMode::JntImp => Control::JointImpedance {
                 q_d: self.q_krl,
-                stiffness: self.krl.joint_stiffness,
-                damping: self.krl.joint_damping,
+                stiffness: self.krl.joint_stiffness.into(),
+                damping: self.krl.joint_damping.into(),
                 tau_add: V7::zeros(),
             },
             ControlMode::CartImp => Control::CartesianImpedance {
                 x_d: self.x_krl,
-                stiffness: self.krl.cart_stiffness,
-                damping: self.krl.cart_damping,
+                stiffness: self.krl.cart_stiffness.into(),
+                damping: self.krl.cart_damping.into(),
                 f_add: Vector6::zeros(),
             },
         };
@@ -149,6 +273,7 @@ impl<E: Environment> Kuka<E> {
 
     /// Opens a cycle and fills its measurement.
     pub fn begin_cycle(&mut self, msr: &mut Measurement, timestamp: f64) {
+        self.opened = (self.session.state(), self.session.quality());
         msr.header.send_seq = self.session.begin_cycle();
         msr.header.refl_seq = 0;
         msr.timestamp = timestamp as f32;
@@ -347,12 +472,13 @@ impl<E: Environment> Kuka<E> {
         Ok(())
     }
 
-    /// Closes the cycle and advances the robot by one period. Returns the session's
-    /// transition and whether the simulation had to be reset (a non-finite state).
-    pub fn end_cycle(&mut self) -> (Transition, bool) {
-        let t = self.session.end_cycle();
+    /// Closes the cycle (a miss if it went unanswered) and advances the robot by one
+    /// period: what changed, added to the totals.
+    pub fn end_cycle(&mut self) -> CycleEnd {
+        let answered = self.session.answered();
+        let transition = self.session.end_cycle();
         // Entering command mode starts from where the robot is; leaving it stops there.
-        if t != Transition::None {
+        if transition != Transition::None {
             self.hold();
         }
         let q = self.sim.q;
@@ -369,7 +495,19 @@ impl<E: Environment> Kuka<E> {
             self.session.limit_stop();
             self.hold();
         }
-        (t, fault)
+        let (state, quality) = self.opened;
+        let end = CycleEnd {
+            transition,
+            answered,
+            dropped_to_monitor: state == State::Command && self.session.state() != State::Command,
+            quality_changed: quality != self.session.quality(),
+            fault,
+        };
+        let t = &mut self.totals;
+        t.drops_to_monitor += u64::from(end.dropped_to_monitor);
+        t.quality_changes += u64::from(end.quality_changed);
+        t.sim_faults += u64::from(fault);
+        end
     }
 }
 
@@ -396,6 +534,14 @@ mod tests {
 
     /// One cycle answered by `answer(measurement)`.
     fn cycle(k: &mut Kuka<Nothing>, answer: impl Fn(&Measurement) -> Command) -> Event {
+        cycle_end(k, answer).0
+    }
+
+    /// One cycle answered by `answer(measurement)`, and how it closed.
+    fn cycle_end(
+        k: &mut Kuka<Nothing>,
+        answer: impl Fn(&Measurement) -> Command,
+    ) -> (Event, CycleEnd) {
         let mut m = Measurement::default();
         k.begin_cycle(&mut m, 0.0);
         let mut cmd = answer(&m);
@@ -406,8 +552,7 @@ mod tests {
         let mut buf = [0u8; CMD_SIZE];
         cmd.encode(&mut buf);
         let e = k.on_datagram(&buf);
-        k.end_cycle();
-        e
+        (e, k.end_cycle())
     }
 
     fn mirror(mode: ControlMode) -> impl Fn(&Measurement) -> Command {
@@ -514,5 +659,77 @@ mod tests {
         let x = from_3x4(&m.msr_cart_pos).unwrap();
         assert!((x.translation.vector - k.sim.flange().translation.vector).norm() < 1e-6);
         assert!(from_3x4(&[2.0; 12]).is_none());
+    }
+
+    #[test]
+    fn closing_a_cycle_reports_what_changed_and_adds_it_up() {
+        let mut k = kuka();
+        let ends: Vec<CycleEnd> = (0..300)
+            .map(|_| cycle_end(&mut k, mirror(ControlMode::Position)).1)
+            .collect();
+        assert!(ends
+            .iter()
+            .all(|e| e.answered && !e.fault && !e.dropped_to_monitor));
+        let entered = ends
+            .iter()
+            .filter(|e| e.transition == Transition::EnteredCommand)
+            .count();
+        assert_eq!(entered, 1);
+        // UNACCEPTABLE -> BAD -> OK -> PERFECT.
+        assert_eq!(k.totals().quality_changes, 3);
+        assert_eq!(ends.iter().filter(|e| e.quality_changed).count(), 3);
+
+        // No answers: PERFECT -> OK, still in command mode, then BAD and back to monitor.
+        let mut m = Measurement::default();
+        let dropped = loop {
+            k.begin_cycle(&mut m, 0.0);
+            let e = k.end_cycle();
+            assert!(!e.answered);
+            if e.dropped_to_monitor {
+                break e;
+            }
+        };
+        assert_eq!(
+            dropped.transition,
+            Transition::DroppedToMonitor(Quality::Bad)
+        );
+        let totals = CycleTotals {
+            drops_to_monitor: 1,
+            quality_changes: 5,
+            sim_faults: 0,
+        };
+        assert_eq!(k.totals(), totals);
+
+        // A limit stop in command mode is a drop too, without a session transition.
+        for _ in 0..300 {
+            cycle(&mut k, mirror(ControlMode::Position));
+        }
+        assert_eq!(k.session().state(), State::Command);
+        let (e, end) = cycle_end(&mut k, |m| {
+            let mut c = mirror(ControlMode::Position)(m);
+            c.jnt_pos[1] += 0.1;
+            c
+        });
+        assert!(matches!(e, Event::Stopped(_)), "{e:?}");
+        assert!(end.dropped_to_monitor && end.answered);
+        assert_eq!(end.transition, Transition::None);
+        assert_eq!(k.totals().drops_to_monitor, 2);
+    }
+
+    #[test]
+    fn the_cycle_clock_keeps_its_ticks_and_rephases_after_an_overrun() {
+        let period = 1_000_000;
+        let mut c = CycleClock::new(1_000, period);
+        assert_eq!(c.due_ns(), 1_001_000);
+        // Woken a quarter period late: not an overrun, the clock stays on its ticks.
+        assert!(!c.sent(1_001_000 + period / 4, 1_001_000 + period / 4 + 10_000));
+        assert_eq!(c.due_ns(), 2_001_000);
+        // Later than that: an overrun, the next measurement a full period after this one.
+        let send = 2_001_000 + 300_000;
+        assert!(c.sent(send - 10_000, send));
+        assert_eq!(c.due_ns(), send + period);
+        assert!(!c.sent(send + period, send + period + 10_000));
+        assert_eq!(c.due_ns(), send + 2 * period);
+        assert_eq!(c.overruns(), 1);
     }
 }

@@ -14,6 +14,8 @@
 //! - [`ft_sensor`]: the wrist F/T sensor on the flange: that wrench in the sensor frame,
 //!   with bias and noise.
 //!
+//! - [`config`]: robot-sim's configuration of all of these, validated (teleimp-config).
+//!
 //! - [`operator`]: the simulated human: ground-truth stiffness model, a scripted task and
 //!   raw EMG whose envelopes follow eq. 1-2; [`arm`]: its arm as motion capture sees it.
 //!
@@ -21,6 +23,7 @@
 //! and experiments drive it directly. Not for the controllers under test (crates control).
 
 pub mod arm;
+pub mod config;
 mod contact;
 pub mod ft_sensor;
 pub mod kuka;

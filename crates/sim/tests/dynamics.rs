@@ -3,6 +3,7 @@
 //! impedance, and the peg-in-hole contact.
 
 use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
+use teleimp_config::Validate;
 use teleimp_robot_model::{
     forward_kinematics, frame_pose, inverse_kinematics, lwr4plus, LwrData, Payload,
 };

@@ -50,10 +50,12 @@ fn a_peg_pressed_on_the_table_reads_minus_z_towards_the_flange() {
 #[test]
 fn bias_and_noise_have_the_configured_statistics() {
     let config = FtSensorConfig {
-        bias: [1.0, -2.0, 3.0, 0.1, -0.2, 0.3],
+        bias_force: [1.0, -2.0, 3.0],
+        bias_torque: [0.1, -0.2, 0.3],
         noise_force: 0.05,
         noise_torque: 0.002,
         seed: 42,
+        ..Default::default()
     };
     let mut s = FtSensor::new(config);
     let n = 20_000;
@@ -71,7 +73,7 @@ fn bias_and_noise_have_the_configured_statistics() {
         let mean = sum[i] / n as f64;
         let std = (sq[i] / n as f64 - mean * mean).sqrt();
         assert!(
-            (mean - config.bias[i]).abs() < 5.0 * sigma / (n as f64).sqrt(),
+            (mean - config.bias()[i]).abs() < 5.0 * sigma / (n as f64).sqrt(),
             "axis {i}: mean {mean}"
         );
         assert!((std / sigma - 1.0).abs() < 0.05, "axis {i}: std {std}");

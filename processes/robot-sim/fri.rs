@@ -1,0 +1,222 @@
+//! robot-sim's FRI side: the cycle clock, the UDP socket to the remote, and trace/robot.
+//!
+//! Each cycle's measurement goes out at its tick and its answer is awaited until the next
+//! tick, in the socket: read then, it is judged by its arrival in the kernel against one
+//! period from the moment the measurement was actually sent (a sub-millisecond ppoll waits
+//! out the rest of that window if the answer is not there yet). robot-sim's own late
+//! wake-ups are its overruns, not the remote's late answers (teleimp_sim::kuka::CycleClock).
+
+use std::net::{SocketAddr, UdpSocket};
+use std::os::fd::AsFd;
+use std::time::Duration;
+
+use ipc_types::services::TRACE_ROBOT;
+use ipc_types::{monotonic_ns, robot_trace_flags as tf, RobotTrace};
+use teleimp_fri::robot::Transition;
+use teleimp_fri::{Measurement, MSR_SIZE};
+use teleimp_runtime::node::Error;
+use teleimp_runtime::{udp, Context, Publisher};
+use teleimp_sim::config::RobotSimConfig;
+use teleimp_sim::kuka::{CycleClock, CycleEnd, Event, Kuka};
+use teleimp_sim::PegInHole;
+
+/// The FRI link of the simulated controller.
+pub struct Fri {
+    name: String,
+    socket: UdpSocket,
+    remote: SocketAddr,
+    traces: Publisher<RobotTrace>,
+    msr: Measurement,
+    tx: [u8; MSR_SIZE],
+    rx: [u8; 2048],
+    clock: CycleClock,
+    started_ns: u64,
+    woke_ns: u64,
+    /// The trace of the cycle whose measurement went out and whose answer is awaited.
+    open: Option<RobotTrace>,
+}
+
+impl Fri {
+    /// Binds the socket; [`Fri::start`] starts the clock.
+    pub fn open(ctx: &Context, cfg: &RobotSimConfig) -> Result<Self, Error> {
+        let socket = UdpSocket::bind(cfg.bind)?;
+        socket.set_nonblocking(true)?;
+        udp::enable_rx_timestamps(&socket)?;
+        println!(
+            "{}: FRI measurements every {:.1} ms from {} to {}",
+            ctx.name,
+            cfg.period_s * 1e3,
+            socket.local_addr()?,
+            cfg.remote
+        );
+        Ok(Self {
+            name: ctx.name.clone(),
+            socket,
+            remote: cfg.remote,
+            traces: ctx.publisher(&TRACE_ROBOT)?,
+            msr: Measurement {
+                desired_msr_sample_time: cfg.period_s as f32,
+                desired_cmd_sample_time: cfg.period_s as f32,
+                power: 0x7f,
+                ..Default::default()
+            },
+            tx: [0; MSR_SIZE],
+            rx: [0; 2048],
+            clock: CycleClock::new(0, cfg.period_ns()),
+            started_ns: 0,
+            woke_ns: 0,
+            open: None,
+        })
+    }
+
+    /// Starts the clock: the first measurement is due one period from now.
+    pub fn start(&mut self) {
+        self.started_ns = monotonic_ns();
+        self.clock = CycleClock::new(self.started_ns, self.clock.period_ns());
+    }
+
+    /// robot-sim's own overruns so far.
+    pub fn overruns(&self) -> u64 {
+        self.clock.overruns()
+    }
+
+    /// Sleeps until the next measurement is due, or at most `max`: true if it is due.
+    pub fn wait(&mut self, max: Duration) -> bool {
+        let due = self.clock.due_ns();
+        ipc_types::clock::sleep_until_ns(due.min(monotonic_ns() + max.as_nanos() as u64));
+        self.woke_ns = monotonic_ns();
+        self.woke_ns >= due
+    }
+
+    /// Reads the answers to the open cycle until one came in time or its window closed,
+    /// and closes it (the robot steps): its trace and how it ended, None before the first.
+    pub fn close(
+        &mut self,
+        robot: &mut Kuka<PegInHole>,
+    ) -> Result<Option<(RobotTrace, CycleEnd)>, Error> {
+        let Some(mut trace) = self.open.take() else {
+            return Ok(None);
+        };
+        let window_end = trace.send_ns + self.clock.period_ns();
+        loop {
+            while let Some(r) = udp::next_pending(&self.socket, &mut self.rx)? {
+                let was_answered = robot.session().answered();
+                let in_window = r.kernel_ns <= window_end;
+                on_datagram(&self.name, robot, &self.rx[..r.len], in_window);
+                if !was_answered && robot.session().answered() {
+                    trace.answer_ns = r.kernel_ns;
+                    trace.round_trip_ns = r.kernel_ns.saturating_sub(trace.send_ns);
+                }
+            }
+            let now = monotonic_ns();
+            if robot.session().answered() || now >= window_end {
+                break;
+            }
+            let left = Duration::from_nanos(window_end - now);
+            teleimp_runtime::wait_readable(self.socket.as_fd(), left)?;
+        }
+        let end = robot.end_cycle();
+        self.log(robot, &end);
+        Ok(Some((trace, end)))
+    }
+
+    /// Publishes the trace of a closed cycle, with what happened and the totals after it.
+    pub fn publish(
+        &self,
+        trace: RobotTrace,
+        end: &CycleEnd,
+        robot: &Kuka<PegInHole>,
+    ) -> Result<(), Error> {
+        let entered = end.transition == Transition::EnteredCommand;
+        let flags = [
+            (entered, tf::ENTERED_COMMAND),
+            (end.dropped_to_monitor, tf::DROPPED_TO_MONITOR),
+            (end.quality_changed, tf::QUALITY_CHANGED),
+            (end.answered, tf::ANSWERED),
+            (!end.answered, tf::MISSED),
+        ];
+        let flags = flags
+            .iter()
+            .filter(|(on, _)| *on)
+            .fold(trace.flags, |all, (_, bit)| all | bit);
+        let (session, totals) = (robot.session(), robot.totals());
+        let c = session.counters();
+        let mut trace = RobotTrace {
+            flags,
+            fri_state: session.state() as u64,
+            fri_quality: session.quality() as u64,
+            cycles: c.measurements,
+            late: c.late,
+            missing: c.missing(),
+            overruns: self.clock.overruns(),
+            drops_to_monitor: totals.drops_to_monitor,
+            quality_changes: totals.quality_changes,
+            ..trace
+        };
+        trace.header.stamp_ns = trace.send_ns;
+        trace.header.origin_ns = trace.send_ns;
+        Ok(self.traces.publish(trace, false)?)
+    }
+
+    /// Opens the next cycle: its measurement goes out, the clock moves on.
+    pub fn send(&mut self, robot: &mut Kuka<PegInHole>) {
+        let timestamp = (monotonic_ns() - self.started_ns) as f64 * 1e-9;
+        robot.begin_cycle(&mut self.msr, timestamp);
+        self.msr.encode(&mut self.tx);
+        if let Err(e) = self.socket.send_to(&self.tx, self.remote) {
+            eprintln!("{}: cannot send the measurement: {e}", self.name);
+        }
+        let (due_ns, send_ns) = (self.clock.due_ns(), monotonic_ns());
+        let overran = self.clock.sent(self.woke_ns, send_ns);
+        self.open = Some(RobotTrace {
+            fri_seq: self.msr.header.send_seq as u64,
+            due_ns,
+            send_ns,
+            flags: if overran { tf::OVERRUN } else { 0 },
+            ..Default::default()
+        });
+    }
+
+    /// Iceoryx2 connection updates.
+    pub fn maintain(&self) -> Result<(), Error> {
+        Ok(self.traces.maintain()?)
+    }
+
+    /// Says what the end of a cycle changed.
+    fn log(&self, robot: &Kuka<PegInHole>, end: &CycleEnd) {
+        let (name, session) = (&self.name, robot.session());
+        let c = session.counters();
+        match end.transition {
+            Transition::EnteredCommand => println!(
+                "{name}: command mode, {:?} control (quality {:?})",
+                session.control_mode(),
+                session.quality()
+            ),
+            Transition::DroppedToMonitor(quality) => println!(
+                "{name}: quality {quality:?}, robot stopped, monitor mode ({} missing, {} late \
+                 answers so far)",
+                c.missing(),
+                c.late
+            ),
+            Transition::None => {}
+        }
+        if end.fault {
+            eprintln!("{name}: the simulation became non-finite: state reset, robot stopped");
+        }
+    }
+}
+
+/// Hands a datagram to the robot and says what it did.
+fn on_datagram(name: &str, robot: &mut Kuka<PegInHole>, bytes: &[u8], in_window: bool) {
+    match robot.on_datagram_at(bytes, in_window) {
+        Event::ModeChanged(mode) => println!("{name}: control mode {mode:?}"),
+        Event::ModeRefused(mode) => {
+            println!("{name}: refused a change to {mode:?}: only in monitor mode")
+        }
+        Event::Stopped(why) => println!("{name}: {why}: robot stopped, monitor mode"),
+        Event::Invalid(e) if robot.session().counters().bad_answers <= 5 => {
+            eprintln!("{name}: ignored answer: {e}")
+        }
+        _ => {}
+    }
+}
