@@ -138,7 +138,7 @@ pub struct Endpoint {
     pub refused: u64,
     /// Good datagrams passed over for a newer one queued behind them, so far.
     pub replaced: u64,
-    last_report_ns: u64,
+    refusals: crate::log_limit::LogLimit,
 }
 
 impl Endpoint {
@@ -152,7 +152,7 @@ impl Endpoint {
             buf: vec![0; 2048],
             refused: 0,
             replaced: 0,
-            last_report_ns: 0,
+            refusals: crate::log_limit::LogLimit::new(1),
         })
     }
 
@@ -183,8 +183,7 @@ impl Endpoint {
                 }
                 Err(e) => {
                     self.refused += 1;
-                    if r.read_ns.saturating_sub(self.last_report_ns) > 1_000_000_000 {
-                        self.last_report_ns = r.read_ns;
+                    if self.refusals.allow(r.read_ns).is_some() {
                         eprintln!(
                             "{name}: ignored datagram from {}: {e} ({} ignored so far)",
                             r.from, self.refused
