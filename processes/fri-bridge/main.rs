@@ -132,9 +132,14 @@ impl Node for Bridge {
         let running = self.solvers_running.map(|r| r && asked && commanding);
         let fresh = |t: &JointTarget| teleimp_bridge::computed_from(t, wanted);
         let deadline = s.recv_ns + self.budget_ns;
-        let done = |n: &[_; 2]| select_targets(n, wanted, running).1 == 0;
+        // The selection of the last read is the answer's: made once per read.
+        let mut selected = ([None; 2], 0);
+        let done = |n: &[_; 2]| {
+            selected = select_targets(n, wanted, running);
+            selected.1 == 0
+        };
         (self.solvers).gather(deadline, fresh, &mut s.target_rx_ns, done)?;
-        let (used, missed) = select_targets(&self.solvers.newest, wanted, running);
+        let (used, missed) = selected;
         self.counters.deadline_misses += (missed != 0) as u64;
         s.targets_ns = monotonic_ns();
         self.inputs.targets = used;

@@ -575,13 +575,14 @@ impl<T: Sample, const N: usize> Latest<T, N> {
     /// Reads every input, and while `done(&self.newest)` is false and `deadline_ns` is
     /// ahead, waits for the inputs that wake (with none, returns after the first read) and
     /// reads again. `arrived[i]` gets the time input i's newest sample was read when that
-    /// sample is `wanted`.
+    /// sample is `wanted`. `done` sees the newest samples after every read, the last time
+    /// before this returns.
     pub fn gather(
         &mut self,
         deadline_ns: u64,
         wanted: impl Fn(&T) -> bool,
         arrived: &mut [u64; N],
-        done: impl Fn(&[Option<T>; N]) -> bool,
+        mut done: impl FnMut(&[Option<T>; N]) -> bool,
     ) -> Result<(), IceoryxError> {
         loop {
             for (i, input) in self.inputs.iter().enumerate() {
