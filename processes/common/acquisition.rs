@@ -78,6 +78,10 @@ pub struct SourceStats {
 /// Heartbeat counters the driver fills from its own counts and the source's.
 pub trait StreamCounters: HeartbeatCounters {
     fn from_parts(base: AcquisitionCounters, source: SourceStats) -> Self;
+    /// Appended to the exit summary (what the source counted on its side).
+    fn summary(&self) -> String {
+        String::new()
+    }
 }
 
 impl StreamCounters for AcquisitionCounters {
@@ -104,6 +108,13 @@ impl StreamCounters for FtCounters {
             flagged: s.flagged,
             restarts: s.restarts,
         }
+    }
+
+    fn summary(&self) -> String {
+        format!(
+            "; {} records, {} reordered, {} refused, {} restarts",
+            self.records, self.reordered, self.bad, self.restarts
+        )
     }
 }
 
@@ -132,15 +143,9 @@ pub trait Source {
     fn sample(&mut self, t: f64, due_ns: u64) -> Next<Self::Sample>;
     /// Back to the start (a looped replay).
     fn rewind(&mut self) {}
-    /// The acquisition ends (a stream is stopped).
-    fn finish(&mut self) {}
     /// What the source counts on its side (nothing, but for a network sensor).
     fn stats(&self) -> SourceStats {
         SourceStats::default()
-    }
-    /// Appended to the exit summary.
-    fn summary(&self, _counters: &Self::Counters) -> String {
-        String::new()
     }
 }
 
@@ -288,13 +293,7 @@ impl<S: OpenSource> Node for Acquisition<S> {
             c.late,
             c.stale,
             c.gaps,
-            self.source.summary(&self.counters())
+            self.counters().summary()
         )
-    }
-}
-
-impl<S: Source> Drop for Acquisition<S> {
-    fn drop(&mut self) {
-        self.source.finish();
     }
 }

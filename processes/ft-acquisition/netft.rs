@@ -1,5 +1,17 @@
 //! ft-acquisition's `netft` source: an ATI Net F/T over RDT on UDP (teleimp_netft), or
-//! robot-sim's simulated one on loopback (see main.rs for what it publishes).
+//! robot-sim's simulated one on loopback.
+//!
+//! It asks for high-speed real-time streaming (0x0002, unlimited), sleeps until each
+//! period is due (never spinning, one wake-up per period, not one per record), takes the
+//! records that arrived meanwhile and publishes their mean. The mean, not the latest
+//! record: the sensor streams faster than 200 Hz (1 kHz from robot-sim, up to 7 kHz from a
+//! Net F/T), and the mean uses every record, lowers the white noise by sqrt(n) and does not
+//! alias it, for half a period of delay (2.5 ms). origin_ns is the arrival time of the
+//! newest record in the mean. A period without a new record publishes nothing and is
+//! counted (stale); no record for 100 ms (robot-sim restarted, a cable pulled) re-sends the
+//! start request; on shutdown the stream is stopped (0x0000). Sequence gaps, reordered and
+//! flagged records, malformed datagrams and datagrams from another address are counted
+//! (ipc_types::FtCounters), the first of each kind also printed.
 
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 
@@ -37,7 +49,8 @@ pub struct NetftArgs {
 /// No record for this long: ask for the stream again.
 const SILENCE_NS: u64 = 100_000_000;
 
-/// The Net F/T client: one UDP socket, the RDT client state, the mean of the period.
+/// The Net F/T client: one UDP socket, the RDT client state, the mean of the period. It
+/// stops the stream when dropped (the acquisition ends).
 pub struct Netft {
     name: String,
     socket: UdpSocket,
@@ -232,5 +245,11 @@ impl Netft {
             flagged: self.flagged,
             restarts: self.restarts,
         }
+    }
+}
+
+impl Drop for Netft {
+    fn drop(&mut self) {
+        self.send(Command::Stop);
     }
 }

@@ -6,7 +6,7 @@
 //! then a header line naming the columns exactly (`time_s,...`), then one row per sample of
 //! comma-separated finite numbers. `time_s` is the sample time in seconds and must strictly
 //! increase; the rows need not be evenly spaced. Blank lines are ignored. See [`EMG`],
-//! [`MOCAP`] and [`FT`] for the columns.
+//! [`MOCAP`] and [`FT`] for the columns, [`mocap`] and [`ft`] for their rows as samples.
 //!
 //! Resampling: a stream at `rate_hz` takes the values at t_k = t_first + k / rate_hz by
 //! linear interpolation between the two rows around t_k ([`Table::locate`], [`Table::lerp`];
@@ -20,6 +20,7 @@
 //!
 //! Not for live acquisition, clocks or IPC (the acquisition processes do that).
 
+pub mod ft;
 pub mod mocap;
 pub mod recorded;
 

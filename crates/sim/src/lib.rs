@@ -16,8 +16,9 @@
 //!
 //! - [`config`]: robot-sim's configuration of all of these, validated (teleimp-config).
 //!
-//! - [`operator`]: the simulated human: ground-truth stiffness model, a scripted task and
-//!   raw EMG whose envelopes follow eq. 1-2; [`arm`]: its arm as motion capture sees it.
+//! - [`operator`]: the simulated human: ground-truth stiffness model, a scripted task, raw
+//!   EMG whose envelopes follow eq. 1-2 and the hand force T_F a(t); [`arm`]: its arm as
+//!   motion capture sees it.
 //!
 //! Pure and deterministic: no clock, no I/O. The robot-sim process drives it over FRI, tests
 //! and experiments drive it directly. Not for the controllers under test (crates control).

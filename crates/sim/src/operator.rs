@@ -6,6 +6,9 @@
 //! with n_i band-limited Gaussian noise (50-250 Hz); `gain` is chosen at construction so
 //! that the envelope chain of teleimp_emg reads MVC_i * a_i at steady activation.
 //!
+//! [`HandForce`]: the operator's bias-free hand force in the scripted task, T_F a(t) plus
+//! an F/T sensor's noise, as the wrist sensor reads it.
+//!
 //! [`CalibrationSession`]: the three sessions of a calibration (`teleimp calibrate
 //! --simulate`) as raw EMG plus what the lab measures: a maximum contraction, isometric
 //! pushes with a bias-free F/T sensor, and co-contraction trials with measured stiffness.
@@ -160,6 +163,41 @@ impl EmgGenerator {
             let [hp, lp] = &mut self.shaping[i];
             let n = lp.step(hp.step(w));
             mvc[i] * a[i] * n * self.gain + self.sensor_noise * self.rng.gaussian() + hum
+        })
+    }
+}
+
+/// The simulated operator's bias-free hand force as the wrist F/T sensor reads it
+/// (ft-acquisition's `sim` source): F = T_F a(t) of eq. 1 for the activations of the
+/// scripted task ([`Operator::script`]) plus the sensor noise of a calibration session,
+/// [`CalibrationSession::FORCE_NOISE_N`] per force axis; the torques are noise only (a
+/// hundredth of it). Driven by the stream time on the graph's epoch, it is in step with
+/// the operator's EMG (emg-acquisition, same seed): the force and the EMG of one run belong
+/// together, a calibration recording.
+#[derive(Debug, Clone)]
+pub struct HandForce {
+    pub operator: Operator,
+    noise: Rng,
+}
+
+impl HandForce {
+    /// Operator `seed` (the seed of its EMG), with the noise also drawn from `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            operator: Operator::new(seed),
+            noise: Rng::new(seed ^ 0xf7),
+        }
+    }
+
+    /// The reading at script time t (s): fx fy fz (N), tx ty tz (N m). The noise is drawn
+    /// per call, in order: the same seed and times give the same readings.
+    pub fn at(&mut self, t: f64) -> [f64; 6] {
+        let (c, f) = Operator::script(t);
+        let force = self.operator.model.t_f * self.operator.activations(c, f);
+        let n = CalibrationSession::FORCE_NOISE_N;
+        core::array::from_fn(|i| match i < 3 {
+            true => force[i] + self.noise.gaussian() * n,
+            false => self.noise.gaussian() * n * 0.01,
         })
     }
 }
@@ -410,5 +448,55 @@ mod tests {
         for _ in 0..100 {
             assert_eq!(g1.sample(&a, &op.mvc), g2.sample(&a, &op.mvc));
         }
+    }
+
+    /// The computation ft-acquisition's `sim` source made before [`HandForce`] held it.
+    fn hand_force_as_before(operator: &Operator, noise: &mut Rng, t: f64) -> [f64; 6] {
+        let (c, f) = Operator::script(t);
+        let force = operator.model.t_f * operator.activations(c, f);
+        let n = CalibrationSession::FORCE_NOISE_N;
+        core::array::from_fn(|i| match i < 3 {
+            true => force[i] + noise.gaussian() * n,
+            false => noise.gaussian() * n * 0.01,
+        })
+    }
+
+    #[test]
+    fn hand_force_is_the_former_sim_source_sample_for_sample() {
+        for seed in [1, 3, 42] {
+            let mut hand = HandForce::new(seed);
+            let (operator, mut noise) = (Operator::new(seed), Rng::new(seed ^ 0xf7));
+            // Two script cycles at 200 Hz from a start on the graph's epoch, then times far
+            // into a run (the clock of a process started late begins at a large index).
+            let times = (0..4000)
+                .chain(1_000_000..1_000_300)
+                .map(|k| k as f64 / 200.0);
+            for (k, t) in times.enumerate() {
+                let (got, want) = (hand.at(t), hand_force_as_before(&operator, &mut noise, t));
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "seed {seed} #{k}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn hand_force_is_t_f_a_plus_the_session_noise() {
+        let mut hand = HandForce::new(3);
+        let (mut force_err, mut torque, n) = (0.0, 0.0, 4000);
+        for k in 0..n {
+            let t = k as f64 / 200.0;
+            let (c, f) = Operator::script(t);
+            let truth = hand.operator.model.force(&hand.operator.activations(c, f));
+            let ft = hand.at(t);
+            force_err += (Vector3::new(ft[0], ft[1], ft[2]) - truth).norm_squared();
+            torque += Vector3::new(ft[3], ft[4], ft[5]).norm_squared();
+        }
+        let per_axis = |sum: f64| (sum / (3 * n) as f64).sqrt();
+        let noise = CalibrationSession::FORCE_NOISE_N;
+        assert!((per_axis(force_err) - noise).abs() < 0.01);
+        assert!((per_axis(torque) - 0.01 * noise).abs() < 0.0005);
     }
 }
