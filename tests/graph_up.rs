@@ -133,22 +133,9 @@ fn five_seconds_of_fri_in_command_mode_then_clean_shutdown() {
 /// lists it, `teleimp down` stops it cleanly.
 #[test]
 fn the_example_node_runs_from_one_graph_entry() {
-    let hello = std::path::Path::new(TELEIMP)
-        .parent()
-        .unwrap()
-        .join("examples/hello");
-    assert!(hello.exists(), "{} not built", hello.display());
     let prefix = unique_prefix("hello");
     let tmp = TempDir::new(&prefix);
-    let graph = tmp.0.join("hello.toml");
-    std::fs::write(
-        &graph,
-        format!(
-            "[[process]]\nname = \"hello\"\nbinary = \"{}\"\n",
-            hello.display()
-        ),
-    )
-    .unwrap();
+    let graph = write_hello_graph(&tmp.0);
     let mut sup = Supervisor::start(&graph, &prefix);
     let mut obs = Observer::new(&prefix);
     let greeted = obs.wait_for("hello", Duration::from_secs(5), |h| h.ticks >= 2);

@@ -162,6 +162,42 @@ critical = true
     path
 }
 
+/// The README's example node (examples/hello.rs, built with the other examples).
+pub fn hello_binary() -> PathBuf {
+    let hello = Path::new(TELEIMP).parent().unwrap().join("examples/hello");
+    assert!(hello.exists(), "{} not built", hello.display());
+    hello
+}
+
+/// Writes a graph of one `hello` node into `dir`.
+pub fn write_hello_graph(dir: &Path) -> PathBuf {
+    let graph = dir.join("hello.toml");
+    let text = format!(
+        "[[process]]\nname = \"hello\"\nbinary = \"{}\"\n",
+        hello_binary().display()
+    );
+    std::fs::write(&graph, text).unwrap();
+    graph
+}
+
+/// The pids of every process started into graph `prefix` (its environment names it), the
+/// test process itself left out.
+pub fn graph_pids(prefix: &str) -> Vec<u64> {
+    let me = std::process::id() as u64;
+    let needle = format!("{}={prefix}\0", ipc_types::services::PREFIX_ENV);
+    let mut pids: Vec<u64> = std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u64>().ok())
+        .filter(|&pid| pid != me && alive(pid))
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/environ"))
+                .is_ok_and(|env| env.windows(needle.len()).any(|w| w == needle.as_bytes()))
+        })
+        .collect();
+    pids.sort_unstable();
+    pids
+}
+
 /// Sends `signal` to `pid`.
 pub fn signal(pid: u64, signal: i32) {
     // SAFETY: a signal to a process of the test's own graph.

@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use ipc_types::control::{command, put_text, text, ControlRequest, ControlResponse};
-use teleimp_runtime::{iceoryx_config, release_domain};
-use teleimp_supervisor::alive;
+use teleimp_runtime::{alive_nodes, iceoryx_config, release_domain};
 use teleimp_supervisor::client::{request, RESTART_REQUEST, SHORT_REQUEST, SWAP_REQUEST};
+use teleimp_supervisor::{alive, lock};
 
 pub type Error = Box<dyn std::error::Error>;
 
@@ -54,6 +54,72 @@ pub fn down(prefix: &str, timeout: Duration) -> Result<(), Error> {
         t0.elapsed().as_millis()
     );
     Ok(())
+}
+
+/// How long `down --force` gives a process after SIGTERM before SIGKILL.
+const TERM_GRACE: Duration = Duration::from_secs(3);
+
+/// `teleimp down --force`: ends graph `prefix` whether or not a supervisor answers. A
+/// supervisor that holds the graph's lock is asked as by `down`, and killed (SIGKILL; its
+/// processes then get SIGTERM by PR_SET_PDEATHSIG) if it does not stop within `timeout`;
+/// every process still alive with a node in the graph's iceoryx2 domain (a process that
+/// outlived its supervisor, a recorder) gets SIGTERM, then SIGKILL after [`TERM_GRACE`];
+/// last the domain's files are removed.
+pub fn down_force(prefix: &str, timeout: Duration) -> Result<(), Error> {
+    let t0 = Instant::now();
+    if let Some(pid) = lock::holder(prefix)? {
+        match down(prefix, timeout) {
+            Ok(()) => return Ok(()),
+            Err(e) => eprintln!("teleimp down: {e}; forcing"),
+        }
+        if let Some(pid) = lock::holder(prefix)?.filter(|p| *p != 0).or(Some(pid)) {
+            let pid = pid as u64;
+            println!("teleimp down: SIGKILL to the supervisor (pid {pid})");
+            signal(pid, libc::SIGKILL);
+            wait_ended(&[pid], TERM_GRACE);
+        }
+    }
+    let config = iceoryx_config(prefix)?;
+    let me = std::process::id() as u64;
+    let pids: Vec<u64> = alive_nodes(&config)?
+        .into_iter()
+        .filter(|(_, pid)| *pid != 0 && *pid != me)
+        .map(|(name, pid)| {
+            println!("teleimp down: SIGTERM to {name} (pid {pid})");
+            pid
+        })
+        .collect();
+    for &pid in &pids {
+        signal(pid, libc::SIGTERM);
+    }
+    for pid in wait_ended(&pids, TERM_GRACE) {
+        println!("teleimp down: SIGKILL to pid {pid} (still alive after SIGTERM)");
+        signal(pid, libc::SIGKILL);
+    }
+    wait_ended(&pids, TERM_GRACE);
+    let report = release_domain(&config)?;
+    println!(
+        "teleimp down: graph '{prefix}' cleaned in {} ms; iceoryx2: {report}",
+        t0.elapsed().as_millis()
+    );
+    Ok(())
+}
+
+fn signal(pid: u64, sig: libc::c_int) {
+    // SAFETY: kill(2) has no memory effects; a pid that is gone gives ESRCH, ignored.
+    unsafe { libc::kill(pid as libc::pid_t, sig) };
+}
+
+/// Waits until every process of `pids` has ended or `within` passed; returns those alive.
+fn wait_ended(pids: &[u64], within: Duration) -> Vec<u64> {
+    let t0 = Instant::now();
+    loop {
+        let left: Vec<u64> = pids.iter().copied().filter(|&p| alive(p)).collect();
+        if left.is_empty() || t0.elapsed() > within {
+            return left;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// `teleimp restart NAME`.

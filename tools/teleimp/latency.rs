@@ -551,10 +551,12 @@ const PONG: ServiceSpec = ServiceSpec {
     ..PING
 };
 
-/// The two helper processes of `--baseline`.
+/// The two helper processes of `--baseline`, in a private iceoryx2 domain that is
+/// released when they have ended.
 struct Baseline {
     ping: Child,
     pong: Child,
+    private: String,
 }
 
 impl Baseline {
@@ -583,7 +585,11 @@ impl Baseline {
         let pong = spawn("pong", 1.0)?;
         std::thread::sleep(Duration::from_millis(100));
         let ping = spawn("ping", 0.0)?;
-        Ok(Self { ping, pong })
+        Ok(Self {
+            ping,
+            pong,
+            private,
+        })
     }
 
     fn finish(&mut self) -> Result<Stats, Box<dyn std::error::Error>> {
@@ -592,7 +598,9 @@ impl Baseline {
             std::io::Read::read_to_string(&mut o, &mut out)?;
         }
         let status = self.ping.wait()?;
-        let _ = self.pong.kill();
+        // SIGTERM: pong ends its node cleanly (SIGKILL would leave it for cleanup).
+        // SAFETY: kill(2) on our own unreaped child.
+        unsafe { libc::kill(self.pong.id() as libc::pid_t, libc::SIGTERM) };
         let _ = self.pong.wait();
         if !status.success() {
             return Err(format!("the baseline's ping helper failed ({status})").into());
@@ -606,6 +614,11 @@ impl Drop for Baseline {
         for c in [&mut self.ping, &mut self.pong] {
             let _ = c.kill();
             let _ = c.wait();
+        }
+        if let Ok(config) = teleimp_runtime::iceoryx_config(&self.private) {
+            if let Err(e) = teleimp_runtime::release_domain(&config) {
+                eprintln!("teleimp latency: the baseline's iceoryx2 domain: {e}");
+            }
         }
     }
 }

@@ -63,6 +63,11 @@ enum Cmd {
         /// Seconds to wait for the supervisor to finish.
         #[arg(long, default_value_t = 30)]
         timeout: u64,
+        /// Also without a supervisor that answers: kill it if it does not stop in time,
+        /// end every process still in the graph's iceoryx2 domain (SIGTERM, then SIGKILL),
+        /// and remove the domain's files (what a `teleimp up` killed with SIGKILL leaves).
+        #[arg(long)]
+        force: bool,
     },
     /// Print a table of the graph's processes: pid, health, state, uptime, restarts, loop
     /// rate, heartbeat age, and the last error line of each log.
@@ -168,7 +173,14 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
             teleimp_supervisor::up(g, &cli.prefix)
         }
-        Cmd::Down { timeout } => control::down(&cli.prefix, Duration::from_secs(timeout)),
+        Cmd::Down { timeout, force } => {
+            let timeout = Duration::from_secs(timeout);
+            if force {
+                control::down_force(&cli.prefix, timeout)
+            } else {
+                control::down(&cli.prefix, timeout)
+            }
+        }
         Cmd::Status => status::status(&cli.prefix),
         Cmd::Restart { name } => control::restart(&cli.prefix, &name),
         Cmd::Swap {

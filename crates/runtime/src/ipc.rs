@@ -6,7 +6,8 @@ use core::time::Duration;
 use std::cell::Cell;
 use std::fmt;
 
-use iceoryx2::node::NodeView;
+use iceoryx2::identifiers::UniqueNodeId;
+use iceoryx2::node::{NodeDetails, NodeView};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -74,6 +75,9 @@ fn lazy_err<E: fmt::Debug>(what: impl FnOnce() -> String) -> impl FnOnce(E) -> I
 /// (`iox2_PREFIX_...`) and graphs never see each other's resources.
 pub fn iceoryx_config(prefix: &str) -> Result<Config, IceoryxError> {
     ipc_types::services::validate_prefix(prefix).map_err(IceoryxError)?;
+    // iceoryx2 warns that no config file was loaded; the defaults are what we want.
+    // IOX2_LOG_LEVEL still overrides.
+    set_log_level_from_env_or(LogLevel::Error);
     let mut config = Config::global_config().clone();
     let file_prefix = if prefix.is_empty() {
         "iox2_".to_string()
@@ -92,15 +96,7 @@ pub fn cleanup_dead_nodes(config: &Config) -> Result<(Vec<(String, u64)>, u64), 
     Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state {
             let id = *view.id();
-            let name = view
-                .details()
-                .as_ref()
-                .map(|d| d.name().to_string())
-                .unwrap_or_else(|| format!("{id:?}"));
-            let pid = id
-                .pid::<ipc::Service>()
-                .map(|p| p.value() as u64)
-                .unwrap_or(0);
+            let (name, pid) = node_name_pid(&id, view.details().as_ref());
             match view.blocking_remove_stale_resources(Duration::from_millis(500)) {
                 Ok(()) => removed.push((name, pid)),
                 Err(e) => {
@@ -115,33 +111,90 @@ pub fn cleanup_dead_nodes(config: &Config) -> Result<(Vec<(String, u64)>, u64), 
     Ok((removed, failed))
 }
 
-/// Releases a graph's iceoryx2 domain once its last node is gone: removes the resources of
-/// dead nodes and, if no node is alive any more, the domain's persistent management segment
-/// (iceoryx2 keeps it for the lifetime of the machine otherwise). Returns what it did.
-///
-/// Call it only when the graph is stopped: a process of the graph that starts while this
-/// runs would have its node counter reset.
-pub fn release_domain(config: &Config) -> Result<String, IceoryxError> {
-    let (removed, failed) = cleanup_dead_nodes(config)?;
-    let mut alive = 0;
+/// The nodes of a domain whose process is alive: (name, pid) of each (pid 0 if unknown).
+pub fn alive_nodes(config: &Config) -> Result<Vec<(String, u64)>, IceoryxError> {
+    let mut alive = Vec::new();
     Node::<ipc::Service>::list(config, |state| {
-        if let NodeState::Alive(_) = state {
-            alive += 1;
+        if let NodeState::Alive(view) = state {
+            alive.push(node_name_pid(view.id(), view.details().as_ref()));
         }
         CallbackProgression::Continue
     })
     .map_err(err("cannot list the iceoryx2 nodes"))?;
-    let mut report = format!("{} dead nodes cleaned up ({failed} failed)", removed.len());
+    Ok(alive)
+}
+
+fn node_name_pid(id: &UniqueNodeId, details: Option<&NodeDetails>) -> (String, u64) {
+    let name = details
+        .map(|d| d.name().to_string())
+        .unwrap_or_else(|| format!("{id:?}"));
+    let pid = id
+        .pid::<ipc::Service>()
+        .map(|p| p.value() as u64)
+        .unwrap_or(0);
+    (name, pid)
+}
+
+/// What [`release_domain`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Released {
+    /// Dead nodes whose resources were removed, and those that could not be.
+    pub dead_removed: usize,
+    pub dead_failed: u64,
+    /// Nodes still alive (the domain is then kept).
+    pub alive: usize,
+    /// Whether a management segment was there and was removed.
+    pub segment_removed: bool,
+}
+
+impl Released {
+    /// True when there was nothing to clean: no dead node, no segment, nobody alive.
+    pub fn nothing_left(&self) -> bool {
+        *self
+            == Released {
+                dead_removed: 0,
+                dead_failed: 0,
+                alive: 0,
+                segment_removed: false,
+            }
+    }
+}
+
+impl fmt::Display for Released {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} dead nodes cleaned up ({} failed)",
+            self.dead_removed, self.dead_failed
+        )?;
+        match (self.alive, self.segment_removed) {
+            (0, true) => write!(f, ", domain released"),
+            (0, false) => write!(f, ", no domain left"),
+            (n, _) => write!(f, ", {n} nodes still alive: domain kept"),
+        }
+    }
+}
+
+/// Releases a graph's iceoryx2 domain once its last node is gone: removes the resources of
+/// dead nodes and, if no node is alive any more, the domain's persistent management segment
+/// (iceoryx2 keeps it for the lifetime of the machine otherwise, world-accessible).
+pub fn release_domain(config: &Config) -> Result<Released, IceoryxError> {
+    let (removed, dead_failed) = cleanup_dead_nodes(config)?;
+    let alive = alive_nodes(config)?.len();
+    let mut segment_removed = false;
     if alive == 0 {
         // SAFETY: no node of this domain is alive (just listed), so no process uses the
         // management segment.
-        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(config) }
-            .map_err(err("cannot remove the management segment"))?;
-        report.push_str(", domain released");
-    } else {
-        report.push_str(&format!(", {alive} nodes still alive: domain kept"));
+        segment_removed =
+            unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(config) }
+                .map_err(err("cannot remove the management segment"))?;
     }
-    Ok(report)
+    Ok(Released {
+        dead_removed: removed.len(),
+        dead_failed,
+        alive,
+        segment_removed,
+    })
 }
 
 /// One process's handle on the graph: its iceoryx2 node under the graph prefix.
@@ -162,9 +215,6 @@ impl Context {
     /// As [`Context::new`], but leaves SIGINT/SIGTERM alone (for tests and embedders that
     /// own the process's signals).
     pub fn without_signal_handler(name: &str, prefix: &str) -> Result<Self, IceoryxError> {
-        // iceoryx2 warns that no config file was loaded on every start; the defaults are
-        // what we want. IOX2_LOG_LEVEL still overrides.
-        set_log_level_from_env_or(LogLevel::Error);
         let config = iceoryx_config(prefix)?;
         let node_name = NodeName::new(name).map_err(err(format!("invalid node name '{name}'")))?;
         let node = NodeBuilder::new()

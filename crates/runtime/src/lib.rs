@@ -35,8 +35,8 @@ pub mod udp;
 
 pub use heartbeat::{HeartbeatSender, PERIOD_NS as HEARTBEAT_PERIOD_NS};
 pub use ipc::{
-    cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, try_run_waitset, Context,
-    IceoryxError, Input, Latest, Polled, Publisher, Subscriber,
+    alive_nodes, cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, try_run_waitset,
+    Context, IceoryxError, Input, Latest, Polled, Publisher, Released, Subscriber,
 };
 pub use request::{Client, Message, Request, Server};
 

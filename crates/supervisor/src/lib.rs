@@ -14,6 +14,7 @@
 //! - `swap`: hot swap, the same steps for every hot-swappable process, with what is the
 //!   process's own (its streams, how two samples compare) behind a `HotSwapStream` (the
 //!   stiffness estimator's in `swap/estimator.rs`) and its decisions pure in `swap/decide`;
+//! - [`lock`]: one supervisor per graph (an flock per prefix, held while `up` runs);
 //! - [`up()`]: the whole run, wiring these together.
 //!
 //! Imports go one way: up -> control -> swap -> supervise -> child, logs, policy, graph.
@@ -29,6 +30,7 @@ pub mod policy;
 mod child;
 mod control;
 mod error;
+pub mod lock;
 mod logs;
 mod supervise;
 mod swap;

@@ -4,26 +4,34 @@
 //! end stops the graph in order, and the graph's iceoryx2 resources are released.
 
 use std::io::Write;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use teleimp_runtime::{iceoryx_config, release_domain, shutdown, Context};
+use teleimp_runtime::{alive_nodes, iceoryx_config, release_domain, shutdown, Context};
 
 use crate::child::block_sigchld;
 use crate::control::ControlServer;
 use crate::error::Error;
 use crate::graph::Graph;
+use crate::lock;
 use crate::logs;
 use crate::supervise::{Ports, Sup};
 
 /// Heartbeat (and iceoryx2 node) name of the supervisor.
 pub const SUPERVISOR_NAME: &str = "supervisor";
 
+/// How long a start waits for the processes of a killed supervisor to end (they get
+/// SIGTERM from PR_SET_PDEATHSIG and stop within their shutdown time).
+const LEFTOVER_WAIT: Duration = Duration::from_secs(3);
+
 /// Runs `graph` under the prefix `prefix` until it is stopped; an error when it did not
-/// start or a critical process stopped it.
+/// start or a critical process stopped it. Nothing starts unless this is the prefix's only
+/// supervisor ([`lock`]) and no process of an earlier run of it is still alive.
 pub fn up(graph: Graph, prefix: &str) -> Result<(), Error> {
     // Before any thread exists (the signal handler's included), so that SIGCHLD reaches
     // only the signalfd.
     block_sigchld()?;
+    let _lock = lock::acquire(prefix)?;
+    clean_leftovers(&graph, prefix)?;
     let result = supervise(graph, prefix);
     // The supervisor's own node is gone now; the domain is released only if no node of the
     // graph is left.
@@ -35,6 +43,44 @@ pub fn up(graph: Graph, prefix: &str) -> Result<(), Error> {
         println!("graph down");
     }
     result
+}
+
+/// Removes what a dead run of the graph left (a `teleimp up` killed with SIGKILL): its dead
+/// nodes' resources and, with no node alive, the management segment. A live node named
+/// like a process of this graph (or like the supervisor) would publish into it a second
+/// time: the start is refused once [`LEFTOVER_WAIT`] has passed without it ending. Other
+/// live nodes (a recorder, `teleimp status`) are left alone.
+fn clean_leftovers(graph: &Graph, prefix: &str) -> Result<(), Error> {
+    let config = iceoryx_config(prefix)?;
+    let t0 = Instant::now();
+    loop {
+        let report = release_domain(&config)?;
+        let clashing: Vec<_> = alive_nodes(&config)?
+            .into_iter()
+            .filter(|(name, _)| {
+                name == SUPERVISOR_NAME || graph.processes.iter().any(|(p, _)| p.name == *name)
+            })
+            .collect();
+        if clashing.is_empty() {
+            if !report.nothing_left() {
+                println!("teleimp up: leftovers of an earlier run of '{prefix}': {report}");
+            }
+            return Ok(());
+        }
+        if t0.elapsed() > LEFTOVER_WAIT {
+            let list: Vec<_> = clashing
+                .iter()
+                .map(|(name, pid)| format!("{name} (pid {pid})"))
+                .collect();
+            return Err(format!(
+                "graph '{prefix}' has no supervisor, but processes of it still run: {}; \
+                 nothing was started: end them with `teleimp --prefix {prefix} down --force`",
+                list.join(", ")
+            )
+            .into());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }
 
 fn supervise(graph: Graph, prefix: &str) -> Result<(), Error> {
