@@ -28,7 +28,7 @@ pub const N_JOINTS: usize = 7;
 /// Number of EMG channels.
 pub const N_EMG: usize = 8;
 /// Number of process-specific counters in a heartbeat.
-pub const HEARTBEAT_COUNTERS: usize = 16;
+pub const HEARTBEAT_COUNTERS: usize = 24;
 
 described! {
 /// The header every sample starts with.
@@ -505,6 +505,10 @@ heartbeat_counters! {
         overruns,
         /// Drops from command to monitor mode.
         drops_to_monitor,
+        /// FRI datagrams from anyone but the configured remote: ignored.
+        fri_foreign,
+        /// RDT datagrams from anyone but the configured Net F/T client: ignored.
+        netft_foreign,
     }
 
     /// fri-bridge's counters.
@@ -519,6 +523,8 @@ heartbeat_counters! {
         send_errors,
         /// Queued older measurements not answered (the newest was).
         stale_skipped,
+        /// Datagrams from anyone but the configured robot: not read, not answered.
+        foreign,
     }
 
     /// The acquisition processes' counters (emg- and mocap-acquisition).

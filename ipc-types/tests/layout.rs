@@ -69,9 +69,9 @@ fn trace_and_heartbeat() {
         flags: 64, fri_state: 72, fri_quality: 80, late: 88, missing: 96, overruns: 104,
         drops_to_monitor: 112, quality_changes: 120, cycles: 128,
     });
-    assert_layout!(Heartbeat, 240, {
+    assert_layout!(Heartbeat, 304, {
         header: 0, name: 24, pid: 56, state: 64, instance: 72, uptime_ns: 80, ticks: 88,
-        rate_hz: 96, counters: 104, kind: 232,
+        rate_hz: 96, counters: 104, kind: 296,
     });
 }
 

@@ -74,10 +74,12 @@ impl Node for Bridge {
         ]);
         // The timeout bounds only how long a shutdown request or a heartbeat waits while
         // no robot sends.
-        let socket =
-            Endpoint::bind(bind, MAX_SLEEP).map_err(|e| format!("cannot bind {bind}: {e}"))?;
+        let robot = remote.config().robot;
+        let socket = Endpoint::bind(bind, MAX_SLEEP)
+            .map_err(|e| format!("cannot bind {bind}: {e}"))?
+            .only_from(robot);
         let at = socket.socket().local_addr()?;
-        println!("{}: FRI remote listening on {at}", ctx.name);
+        println!("{}: FRI remote listening on {at} for {robot}", ctx.name);
         Ok(Self {
             name: ctx.name.clone(),
             remote,
@@ -105,8 +107,12 @@ impl Node for Bridge {
         let at = self.remote.config().bind;
         self.got = (self.socket.wait_newest(&self.name, Measurement::decode))
             .map_err(|e| format!("receiving on {at}: {e}"))?;
-        (self.counters.bad_datagrams, self.counters.stale_skipped) =
-            (self.socket.refused, self.socket.replaced);
+        let c = &mut self.counters;
+        (c.bad_datagrams, c.stale_skipped, c.foreign) = (
+            self.socket.refused,
+            self.socket.replaced,
+            self.socket.foreign,
+        );
         Ok(self.got.is_some())
     }
 

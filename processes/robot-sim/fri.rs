@@ -11,14 +11,17 @@ use std::os::fd::AsFd;
 use std::time::Duration;
 
 use ipc_types::services::TRACE_ROBOT;
-use ipc_types::{monotonic_ns, robot_trace_flags as tf, RobotTrace};
+use ipc_types::{monotonic_ns, robot_trace_flags as tf, RobotSimCounters, RobotTrace};
 use teleimp_fri::robot::Transition;
 use teleimp_fri::{Measurement, MSR_SIZE};
+use teleimp_runtime::log_limit::{held_back, LogLimit};
 use teleimp_runtime::node::Error;
 use teleimp_runtime::{udp, Context, Publisher};
 use teleimp_sim::config::RobotSimConfig;
 use teleimp_sim::kuka::{CycleClock, CycleEnd, Event, Kuka};
 use teleimp_sim::PegInHole;
+
+use crate::netft::NetftEndpoint;
 
 /// The FRI link of the simulated controller.
 pub struct Fri {
@@ -34,6 +37,9 @@ pub struct Fri {
     woke_ns: u64,
     /// The trace of the cycle whose measurement went out and whose answer is awaited.
     open: Option<RobotTrace>,
+    /// Datagrams from anyone but the remote, ignored, so far.
+    foreign: u64,
+    foreign_log: LogLimit,
 }
 
 impl Fri {
@@ -66,6 +72,8 @@ impl Fri {
             started_ns: 0,
             woke_ns: 0,
             open: None,
+            foreign: 0,
+            foreign_log: LogLimit::new(1),
         })
     }
 
@@ -75,9 +83,34 @@ impl Fri {
         self.clock = CycleClock::new(self.started_ns, self.clock.period_ns());
     }
 
-    /// robot-sim's own overruns so far.
-    pub fn overruns(&self) -> u64 {
-        self.clock.overruns()
+    /// The heartbeat's counters of the robot, this link and the wrist sensor.
+    pub fn counters(
+        &self,
+        robot: &Kuka<PegInHole>,
+        ft: Option<&NetftEndpoint>,
+    ) -> RobotSimCounters {
+        let (session, totals) = (robot.session(), robot.totals());
+        let c = session.counters();
+        RobotSimCounters {
+            measurements: c.measurements,
+            answers_ok: c.answers_ok,
+            late: c.late,
+            missing: c.missing(),
+            bad_answers: c.bad_answers,
+            fri_state: session.state() as u64,
+            fri_quality: session.quality() as u64,
+            limit_stops: c.limit_stops,
+            control_mode: session.control_mode() as u64,
+            mode_refusals: session.mode_refusals(),
+            sim_faults: totals.sim_faults,
+            netft_records: ft.map_or(0, |ft| ft.records),
+            netft_requests: ft.map_or(0, |ft| ft.requests),
+            netft_bad_requests: ft.map_or(0, |ft| ft.refused),
+            overruns: self.clock.overruns(),
+            drops_to_monitor: totals.drops_to_monitor,
+            fri_foreign: self.foreign,
+            netft_foreign: ft.map_or(0, |ft| ft.foreign),
+        }
     }
 
     /// Sleeps until the next measurement is due, or at most `max`: true if it is due.
@@ -99,7 +132,22 @@ impl Fri {
         };
         let window_end = trace.send_ns + self.clock.period_ns();
         loop {
+            // Every datagram that arrived is read (a burst cannot hide the answer); one
+            // from anyone but the remote is dropped unread.
             while let Some(r) = udp::next_pending(&self.socket, &mut self.rx)? {
+                if r.from != self.remote {
+                    self.foreign += 1;
+                    if let Some(n) = self.foreign_log.allow(r.read_ns) {
+                        eprintln!(
+                            "{}: ignored a datagram from {}, not the remote {}{}",
+                            self.name,
+                            r.from,
+                            self.remote,
+                            held_back(n)
+                        );
+                    }
+                    continue;
+                }
                 let was_answered = robot.session().answered();
                 let in_window = r.kernel_ns <= window_end;
                 on_datagram(&self.name, robot, &self.rx[..r.len], in_window);

@@ -32,9 +32,14 @@ struct Args {
     /// TOML configuration (see configs/robot-sim/default.toml); built-in defaults otherwise.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Address of the FRI remote (fri-bridge); overrides the configuration.
+    /// Address of the FRI remote (fri-bridge); overrides the configuration. Answers from
+    /// anyone else are ignored (counted as fri_foreign).
     #[arg(long)]
     remote: Option<SocketAddr>,
+    /// Address the measurements are sent from (the controller's own); overrides the
+    /// configuration.
+    #[arg(long)]
+    bind: Option<SocketAddr>,
     /// UDP port of the simulated Net F/T sensor's RDT server (on the configuration's
     /// loopback address, 127.0.0.1 by default); 0 disables it. Overrides netft.port of the
     /// configuration (default 49152, the Net F/T's port).
@@ -58,6 +63,7 @@ impl Node for RobotSim {
     fn prepare(args: Args) -> Result<Self::Prepared, Error> {
         let mut cfg: RobotSimConfig = config::load_validated(args.config.as_deref(), Self::NAME)?;
         cfg.remote = args.remote.unwrap_or(cfg.remote);
+        cfg.bind = args.bind.unwrap_or(cfg.bind);
         cfg.netft.port = args.netft_port.unwrap_or(cfg.netft.port);
         let scenario: Scenario = config::load_or_builtin(
             cfg.scenario.as_deref(),
@@ -103,27 +109,7 @@ impl Node for RobotSim {
     }
 
     fn counters(&self) -> RobotSimCounters {
-        let (session, totals) = (self.robot.session(), self.robot.totals());
-        let c = session.counters();
-        let ft = self.netft.as_ref();
-        RobotSimCounters {
-            measurements: c.measurements,
-            answers_ok: c.answers_ok,
-            late: c.late,
-            missing: c.missing(),
-            bad_answers: c.bad_answers,
-            fri_state: session.state() as u64,
-            fri_quality: session.quality() as u64,
-            limit_stops: c.limit_stops,
-            control_mode: session.control_mode() as u64,
-            mode_refusals: session.mode_refusals(),
-            sim_faults: totals.sim_faults,
-            netft_records: ft.map_or(0, |ft| ft.records),
-            netft_requests: ft.map_or(0, |ft| ft.requests),
-            netft_bad_requests: ft.map_or(0, |ft| ft.refused),
-            overruns: self.fri.overruns(),
-            drops_to_monitor: totals.drops_to_monitor,
-        }
+        self.fri.counters(&self.robot, self.netft.as_ref())
     }
 
     fn summary(&self) -> String {

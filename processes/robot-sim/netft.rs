@@ -2,8 +2,9 @@
 //! F/T does, over RDT on UDP (teleimp_netft), from a non-blocking loopback socket.
 //!
 //! While a client streams, every cycle sends it one record; requests are drained once per
-//! cycle, so the RDT side never delays the FRI loop. Malformed requests are counted and
-//! ignored, with a rate-limited line saying what was wrong.
+//! cycle, so the RDT side never delays the FRI loop. Only the configured client is served
+//! and obeyed: anyone else's datagrams are counted as foreign and ignored. Malformed
+//! requests are counted and ignored, with a rate-limited line saying what was wrong.
 
 use std::net::{SocketAddr, UdpSocket};
 
@@ -11,6 +12,7 @@ use ipc_types::monotonic_ns;
 use teleimp_netft::{Command, Server};
 use teleimp_runtime::log_limit::{held_back, LogLimit};
 use teleimp_runtime::node::Error;
+use teleimp_runtime::udp::Peer;
 use teleimp_sim::ft_sensor::{FtSensor, FtSensorConfig};
 use teleimp_sim::RobotSim;
 
@@ -23,7 +25,10 @@ pub struct NetftEndpoint {
     socket: UdpSocket,
     sensor: FtSensor,
     server: Server<SocketAddr>,
+    client: Peer,
     pub records: u64,
+    /// Datagrams from anyone but the client.
+    pub foreign: u64,
     pub requests: u64,
     pub refused: u64,
     unsent: u64,
@@ -47,15 +52,18 @@ impl NetftEndpoint {
         })?;
         socket.set_nonblocking(true)?;
         println!(
-            "{name}: Net F/T RDT server (simulated wrist sensor) on {}",
-            socket.local_addr()?
+            "{name}: Net F/T RDT server (simulated wrist sensor) on {} for {}",
+            socket.local_addr()?,
+            cfg.client
         );
         Ok(Some(Self {
             name: name.to_string(),
             socket,
             sensor: FtSensor::new(*cfg),
             server: Server::new(cfg.scale()?),
+            client: cfg.client,
             records: 0,
+            foreign: 0,
             requests: 0,
             refused: 0,
             unsent: 0,
@@ -84,6 +92,17 @@ impl NetftEndpoint {
                     break;
                 }
             };
+            if !self.client.accepts(from) {
+                self.foreign += 1;
+                if let Some(held) = self.refusal_log.allow(monotonic_ns()) {
+                    eprintln!(
+                        "{name}: Net F/T: ignored a datagram from {from}, not the client {}{}",
+                        self.client,
+                        held_back(held)
+                    );
+                }
+                continue;
+            }
             let before = self.server.client();
             match self.server.on_datagram(from, &rx[..n], &reading) {
                 Ok(request) => {
@@ -132,8 +151,9 @@ impl NetftEndpoint {
     /// The exit summary's line about the sensor.
     pub fn summary(&self) -> String {
         format!(
-            "{}: Net F/T: {} records sent ({} not sent), {} requests served, {} refused",
-            self.name, self.records, self.unsent, self.requests, self.refused
+            "{}: Net F/T: {} records sent ({} not sent), {} requests served, {} refused, {} \
+             foreign",
+            self.name, self.records, self.unsent, self.requests, self.refused, self.foreign
         )
     }
 }

@@ -22,7 +22,7 @@ use ipc_types::{
 };
 use nalgebra::{Isometry3, Matrix6, Vector3};
 use serde::Deserialize;
-use teleimp_config::{Invalid, Validate};
+use teleimp_config::{Invalid, Peer, Validate};
 use teleimp_control::baseline::cartesian_stiffness_torque;
 use teleimp_control::stiffness::spd_6x6;
 use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
@@ -102,6 +102,9 @@ pub enum ForceSource {
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     pub bind: SocketAddr,
+    /// The robot (its KUKA controller): measurements from anyone else are counted and
+    /// neither read nor answered. An address alone takes any port of it.
+    pub robot: Peer,
     pub targets: Targets,
     /// `this-tick` only: how long to wait for this tick's solver targets, us.
     pub deadline_budget_us: u64,
@@ -150,6 +153,7 @@ impl Default for Config {
     fn default() -> Self {
         Self {
             bind: teleimp_fri::DEFAULT_REMOTE,
+            robot: Peer::ip(std::net::Ipv4Addr::LOCALHOST.into()),
             targets: Targets::PreviousTick,
             deadline_budget_us: 400,
             position_margin_rad: 0.01,
@@ -589,6 +593,10 @@ pub struct Overrides {
     /// UDP address to receive measurements on; overrides the configuration.
     #[arg(long)]
     pub bind: Option<SocketAddr>,
+    /// The robot's address, ADDR:PORT or ADDR (any port): measurements from anyone else
+    /// are ignored; overrides the configuration.
+    #[arg(long, value_name = "ADDR[:PORT]")]
+    pub robot: Option<Peer>,
     /// Robot control mode to ask for (in monitor mode); overrides the configuration.
     #[arg(long, value_enum)]
     pub control_mode: Option<Mode>,
@@ -604,6 +612,7 @@ impl Overrides {
     pub fn remote(&self) -> Result<Remote, teleimp_config::ConfigError> {
         let mut cfg: Config = teleimp_config::load_validated(self.config.as_deref(), "fri-bridge")?;
         cfg.bind = self.bind.unwrap_or(cfg.bind);
+        cfg.robot = self.robot.unwrap_or(cfg.robot);
         cfg.control_mode = self.control_mode.unwrap_or(cfg.control_mode);
         cfg.controller = self.controller.unwrap_or(cfg.controller);
         Remote::new(cfg).map_err(|e| teleimp_config::ConfigError {

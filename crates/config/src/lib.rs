@@ -9,6 +9,10 @@
 //! Not for where files live or which process reads which: the processes and the CLI decide.
 //! Depends on serde and toml only, so the pure crates can validate their own parameters.
 
+mod peer;
+
+pub use peer::Peer;
+
 use serde::de::DeserializeOwned;
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -105,7 +105,7 @@ mod tests {
             assert_eq!(sample_type(&schema_name(desc)), Some(desc));
         }
         assert!(ros2msg(&ipc_types::StiffnessEstimate::DESC).contains("float64[36] k_h\n"));
-        assert!(ros2msg(&ipc_types::Heartbeat::DESC).contains("uint64[16] counters\n"));
+        assert!(ros2msg(&ipc_types::Heartbeat::DESC).contains("uint64[24] counters\n"));
         assert_eq!(sample_type("teleimp/msg/Header"), None);
         assert_eq!(sample_type("std_msgs/msg/String"), None);
         assert_eq!(sample_type("teleimp/msg/"), None);

@@ -9,6 +9,7 @@ use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6, UdpSocket};
 use std::os::fd::AsRawFd;
 
 use ipc_types::monotonic_ns;
+pub use teleimp_config::Peer;
 
 /// Asks the kernel to stamp every datagram received on `socket`.
 pub fn enable_rx_timestamps(socket: &UdpSocket) -> std::io::Result<()> {
@@ -129,11 +130,15 @@ pub fn next_pending(socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<Optio
 /// A receiving UDP socket that wakes its process: blocking with a read timeout (so the
 /// process still sends its heartbeat and sees a shutdown request), every datagram stamped,
 /// the newest good one of a pile taken, the refused ones counted and reported at most once a
-/// second.
+/// second. With a [`Peer`] ([`Endpoint::only_from`]) a datagram from anyone else is
+/// counted as foreign and dropped unread: never decoded, never answered.
 #[derive(Debug)]
 pub struct Endpoint {
     socket: UdpSocket,
     buf: Vec<u8>,
+    peer: Option<Peer>,
+    /// Datagrams from another sender than the peer, so far.
+    pub foreign: u64,
     /// Datagrams the decoder refused, so far.
     pub refused: u64,
     /// Good datagrams passed over for a newer one queued behind them, so far.
@@ -150,10 +155,18 @@ impl Endpoint {
         Ok(Self {
             socket,
             buf: vec![0; 2048],
+            peer: None,
+            foreign: 0,
             refused: 0,
             replaced: 0,
             refusals: crate::log_limit::LogLimit::new(1),
         })
+    }
+
+    /// Takes datagrams from `peer` only.
+    pub fn only_from(mut self, peer: Peer) -> Self {
+        self.peer = Some(peer);
+        self
     }
 
     pub fn socket(&self) -> &UdpSocket {
@@ -176,6 +189,18 @@ impl Endpoint {
         };
         let mut newest = None;
         while let Some(r) = next {
+            if let Some(peer) = self.peer.filter(|p| !p.accepts(r.from)) {
+                self.foreign += 1;
+                if self.refusals.allow(r.read_ns).is_some() {
+                    eprintln!(
+                        "{name}: ignored a datagram from {}, not the configured peer {peer} \
+                         ({} foreign so far)",
+                        r.from, self.foreign
+                    );
+                }
+                next = next_pending(&self.socket, &mut self.buf)?;
+                continue;
+            }
             match decode(&self.buf[..r.len]) {
                 Ok(v) => {
                     self.replaced += newest.is_some() as u64;
@@ -249,6 +274,36 @@ mod tests {
         assert_eq!((rx.replaced, rx.refused), (2, 2));
         // Nothing more: the wait times out.
         assert!(rx.wait_newest("test", digit).unwrap().is_none());
+    }
+
+    #[test]
+    fn a_datagram_from_anyone_but_the_peer_is_counted_and_never_decoded() {
+        let robot = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let stranger = UdpSocket::bind("127.0.0.2:0").unwrap();
+        let mut rx = Endpoint::bind(
+            "127.0.0.1:0".parse().unwrap(),
+            std::time::Duration::from_millis(20),
+        )
+        .unwrap()
+        .only_from(Peer::from(robot.local_addr().unwrap()));
+        let to = rx.socket().local_addr().unwrap();
+        stranger.send_to(b"7", to).unwrap();
+        robot.send_to(b"1", to).unwrap();
+        stranger.send_to(b"8", to).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let decoded = std::cell::RefCell::new(Vec::new());
+        let digit = |b: &[u8]| {
+            decoded.borrow_mut().push(b[0]);
+            Ok::<_, String>(b[0] - b'0')
+        };
+        let (v, r) = rx.wait_newest("test", digit).unwrap().unwrap();
+        assert_eq!((v, r.from), (1, robot.local_addr().unwrap()));
+        assert_eq!(*decoded.borrow(), b"1");
+        assert_eq!((rx.foreign, rx.refused, rx.replaced), (2, 0, 0));
+        // Only foreign datagrams: nothing is returned, nothing decoded.
+        stranger.send_to(b"9", to).unwrap();
+        assert!(rx.wait_newest("test", digit).unwrap().is_none());
+        assert_eq!((rx.foreign, decoded.borrow().len()), (3, 1));
     }
 
     #[test]

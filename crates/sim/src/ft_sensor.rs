@@ -16,7 +16,7 @@ use std::net::{IpAddr, Ipv4Addr};
 
 use nalgebra::{Isometry3, Vector6};
 use serde::Deserialize;
-use teleimp_config::{Invalid, Validate};
+use teleimp_config::{Invalid, Peer, Validate};
 use teleimp_netft::Scale;
 
 use crate::operator::Rng;
@@ -30,6 +30,9 @@ pub struct FtSensorConfig {
     pub address: IpAddr,
     /// Its UDP port; 0: no server.
     pub port: u16,
+    /// The one client it serves and obeys (an address alone: any port of it); datagrams
+    /// from anyone else are counted and ignored, as a Net F/T configured for one host.
+    pub client: Peer,
     /// The sensor's calibration: counts per N and per N·m.
     pub counts_per_force: f64,
     pub counts_per_torque: f64,
@@ -49,6 +52,7 @@ impl Default for FtSensorConfig {
         Self {
             address: IpAddr::V4(Ipv4Addr::LOCALHOST),
             port: teleimp_netft::PORT,
+            client: Peer::ip(IpAddr::V4(Ipv4Addr::LOCALHOST)),
             counts_per_force: teleimp_netft::DEFAULT_COUNTS_PER_UNIT,
             counts_per_torque: teleimp_netft::DEFAULT_COUNTS_PER_UNIT,
             bias_force: [2.0, -1.5, 3.0],
