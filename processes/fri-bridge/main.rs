@@ -5,11 +5,8 @@
 //! command built from the solver targets and checked by the safety layer, and publishes
 //! robot/state, robot/command and trace/loop. It answers every valid measurement whatever
 //! the other processes do; in monitor mode the answer mirrors the robot, as FRI requires.
-//! Which targets answer (`targets` in the configuration): `previous-tick` (default) those
-//! computed from the previous measurement, so no solver wake-up is on the robot's path (a
-//! fixed 1 ms delay of the targets); `this-tick` robot/state goes out first and the bridge
-//! waits for the targets of this very measurement within `deadline_budget_us` (README,
-//! "Real time").
+//! Which targets answer (`targets`: previous-tick or this-tick), and when robot/state goes
+//! out: `teleimp_bridge::Cycle`.
 
 use std::time::Duration;
 
@@ -18,16 +15,16 @@ use ipc_types::services::{
 };
 use ipc_types::{monotonic_ns, FriBridgeCounters, JointTarget, RobotState};
 use ipc_types::{JointCommand, LoopTrace, StiffnessEstimate, Wrench};
-use teleimp_bridge::{robot_state, select_targets, Inputs, Overrides, Remote, Stamps, Targets};
-use teleimp_fri::{Measurement, State, CMD_SIZE};
+use teleimp_bridge::{Cycle, Overrides};
+use teleimp_fri::Measurement;
 use teleimp_runtime::node::{self, Error, Node, MAX_SLEEP};
 use teleimp_runtime::udp::{Endpoint, Received};
 use teleimp_runtime::{Context, Latest, Polled, ProcessArgs, Publisher};
 
 struct Bridge {
     name: String,
-    remote: Remote,
-    this_tick: bool,
+    /// The remote and what it carries from one answer to the next.
+    remote: Cycle,
     socket: Endpoint,
     state_pub: Publisher<RobotState>,
     command_pub: Publisher<JointCommand>,
@@ -38,13 +35,6 @@ struct Bridge {
     estimates: Polled<StiffnessEstimate>,
     /// The newest measurement of this wake-up.
     got: Option<(Measurement, Received)>,
-    /// The last robot/state published: its origin, when, whether in command mode.
-    last_state: Option<(u64, u64, bool)>,
-    /// How long an answer waits for its targets (0 with previous-tick).
-    budget_ns: u64,
-    /// What is read as the latest sample, read after each answer for the next one.
-    inputs: Inputs,
-    solvers_running: [bool; 2],
     counters: FriBridgeCounters,
 }
 
@@ -56,18 +46,14 @@ impl Node for Bridge {
     const NAME: &'static str = "fri-bridge";
     type Args = Overrides;
     type Counters = FriBridgeCounters;
-    type Prepared = Remote;
+    type Prepared = Cycle;
 
-    fn prepare(args: Overrides) -> Result<Remote, Error> {
-        Ok(args.remote()?)
+    fn prepare(args: Overrides) -> Result<Cycle, Error> {
+        Ok(Cycle::new(args.remote()?))
     }
 
-    fn open(ctx: &Context, _: &ProcessArgs, remote: Remote) -> Result<Self, Error> {
-        let (bind, this_tick) = (
-            remote.config().bind,
-            remote.config().targets == Targets::ThisTick,
-        );
-        let budget_ns = this_tick as u64 * remote.config().deadline_budget_us * 1000;
+    fn open(ctx: &Context, _: &ProcessArgs, remote: Cycle) -> Result<Self, Error> {
+        let (bind, this_tick) = (remote.config().bind, remote.this_tick());
         let solvers = Latest::new([
             ctx.input(&SOLVER_MIN_EFFORT, this_tick)?,
             ctx.input(&SOLVER_CMS_CDS, this_tick)?,
@@ -81,7 +67,6 @@ impl Node for Bridge {
         Ok(Self {
             name: ctx.name.clone(),
             remote,
-            this_tick,
             socket,
             state_pub: ctx.publisher(&ROBOT_STATE)?,
             command_pub: ctx.publisher(&ROBOT_COMMAND)?,
@@ -91,10 +76,6 @@ impl Node for Bridge {
             ft: ctx.polled(&FT)?,
             estimates: ctx.polled(&STIFFNESS)?,
             got: None,
-            last_state: None,
-            budget_ns,
-            inputs: Inputs::default(),
-            solvers_running: [false; 2],
             counters: FriBridgeCounters::default(),
         })
     }
@@ -116,69 +97,24 @@ impl Node for Bridge {
         let Some((msr, got)) = self.got.take() else {
             return Ok(());
         };
-        let commanding = msr.state == State::Command;
-        let mut s = Stamps {
-            kernel_rx_ns: got.kernel_ns,
-            recv_ns: got.read_ns,
-            ..Stamps::default()
-        };
-        if self.this_tick {
-            self.publish_state(robot_state(&msr, s.recv_ns), commanding)?;
-        }
-        // The targets come from the last robot/state published (this one with this-tick);
-        // the solvers were asked for them if it was in command mode (else they are silent).
-        let (wanted, published_ns, asked) = self.last_state.unwrap_or_default();
-        s.state_published_ns = published_ns;
-        let running = self.solvers_running.map(|r| r && asked && commanding);
-        let fresh = |t: &JointTarget| teleimp_bridge::computed_from(t, wanted);
-        let deadline = s.recv_ns + self.budget_ns;
-        // The selection of the last read is the answer's: made once per read.
-        let mut selected = ([None; 2], 0);
-        let done = |n: &[_; 2]| {
-            selected = select_targets(n, wanted, running);
-            selected.1 == 0
-        };
-        (self.solvers).gather(deadline, fresh, &mut s.target_rx_ns, done)?;
-        let (used, missed) = selected;
-        self.counters.deadline_misses += (missed != 0) as u64;
+        self.publish_state(self.remote.state_before(&msr, got.read_ns))?;
+        // The targets of the last robot/state published (this one with this-tick).
+        let (mut wait, mut s) = self.remote.wait(&msr, got.kernel_ns, got.read_ns);
+        let (deadline, fresh) = (wait.deadline_ns, wait.fresh());
+        (self.solvers).gather(deadline, fresh, &mut s.target_rx_ns, |n| wait.done(n))?;
         s.targets_ns = monotonic_ns();
-        self.inputs.targets = used;
-        let answer = self.remote.tick(&msr, &self.inputs);
-        self.counters.safety_interventions += answer.intervened() as u64;
-        let mut tx = [0u8; CMD_SIZE];
-        answer.command.encode(&mut tx);
+        let (answer, tx) = self.remote.answer(&msr, &wait, &mut self.counters);
         s.answer_ready_ns = monotonic_ns();
-        match self.socket.socket().send_to(&tx, got.from) {
-            Ok(_) => self.counters.answered += 1,
-            Err(e) => {
-                self.counters.send_errors += 1;
-                eprintln!("{}: cannot answer {}: {e}", self.name, got.from);
-            }
-        }
+        let sent = (self.socket.socket().send_to(&tx, got.from))
+            .inspect_err(|e| eprintln!("{}: cannot answer {}: {e}", self.name, got.from));
         s.sent_ns = monotonic_ns();
-        self.counters.fri_state = msr.state as u64;
-        if !self.this_tick {
-            // The next answer's targets step from the command just sent (the measurement
-            // still reports the one before).
-            let mut state = robot_state(&msr, s.recv_ns);
-            state.q_cmd = answer.q;
-            self.publish_state(state, commanding)?;
-        }
-        let mut command = self.remote.published(&answer);
-        (command.header.stamp_ns, command.header.origin_ns) = (s.sent_ns, s.recv_ns);
+        self.publish_state(self.remote.state_after(&msr, &answer, s.recv_ns))?;
+        let (command, trace) = (self.remote).sent(&answer, &s, sent.is_ok(), &mut self.counters);
         self.command_pub.send(command)?;
-        let flags = missed | answer.safety | self.remote.config().targets.flag();
-        let seq = msr.header.send_seq;
-        let trace = teleimp_bridge::loop_trace(seq, &s, &used, flags, &self.counters);
         self.trace_pub.send(trace)?;
         // F/T at 200 Hz, K_h at 1 kHz: one cycle later changes nothing.
-        self.inputs = Inputs {
-            ft_force: self.ft.latest()?.map(|w| w.force),
-            ft_publishing: self.ft.publisher_count() > 0,
-            k_h: self.estimates.latest()?.map(|e| e.k_h),
-            ..Inputs::default()
-        };
-        self.solvers_running = self.solvers.publishing();
+        let ft = (self.ft.latest()?, self.ft.publisher_count() > 0);
+        (self.remote).next(ft, self.estimates.latest()?, self.solvers.publishing());
         Ok(())
     }
 
@@ -195,18 +131,16 @@ impl Node for Bridge {
     }
 
     fn summary(&self) -> String {
-        let c = &self.counters;
-        format!(
-            "stopped after {} answers, {} bad datagrams ignored, {} deadline misses",
-            c.answered, c.bad_datagrams, c.deadline_misses
-        )
+        teleimp_bridge::summary(&self.counters)
     }
 }
 
 impl Bridge {
-    fn publish_state(&mut self, state: RobotState, commanding: bool) -> Result<(), Error> {
+    /// Publishes robot/state, if there is one to publish.
+    fn publish_state(&mut self, state: Option<RobotState>) -> Result<(), Error> {
+        let Some(state) = state else { return Ok(()) };
         self.state_pub.publish(state, true)?;
-        self.last_state = Some((state.header.origin_ns, monotonic_ns(), commanding));
+        self.remote.published(&state, monotonic_ns());
         Ok(())
     }
 }

@@ -9,7 +9,10 @@
 //!   baseline with its joint-velocity filter and held set-point, the mirror in monitor mode
 //!   and the robot's safety layer ([`check_command`]);
 //! - [`robot_state`]: the measurement in teleimp's conventions, as robot/state publishes it;
-//!   [`Remote::published`] the answer as robot/command does, [`loop_trace`] its trace/loop.
+//!   [`Remote::published`] the answer as robot/command does, [`loop_trace`] its trace/loop;
+//! - [`Cycle`]: fri-bridge from one answer to the next: each answer's [`TargetWait`] for its
+//!   targets, which robot/state goes out when (the last one [`Published`]), what the next
+//!   answer reads, what is counted, robot/command and trace/loop.
 //!
 //! Not for sockets, iceoryx2 or timing: processes/fri-bridge receives, waits, sends and
 //! publishes; everything here is a function of its inputs and the remote's own state, and is
@@ -32,6 +35,9 @@ use teleimp_fri::limits;
 use teleimp_fri::robot::required_flags;
 use teleimp_fri::{flags, Command, ControlMode, Header, Measurement, State};
 use teleimp_robot_model::{LwrData, LwrModel, PayloadConfig};
+
+mod cycle;
+pub use cycle::{summary, Cycle, Published, TargetWait};
 
 /// What commands the robot in command mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]

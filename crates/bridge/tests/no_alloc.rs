@@ -58,3 +58,49 @@ fn a_tick_is_allocation_free() {
         assert_eq!(n, 0, "{controller:?}: the tick allocated on the heap");
     }
 }
+
+#[test]
+fn a_cycle_is_allocation_free() {
+    for targets in [Targets::PreviousTick, Targets::ThisTick] {
+        let mut cycle = Cycle::new(
+            Remote::new(Config {
+                control_mode: Mode::JointImpedance,
+                targets,
+                ..Default::default()
+            })
+            .unwrap(),
+        );
+        let mut totals = ipc_types::FriBridgeCounters::default();
+        let n = allocations_in(|| {
+            for k in 0..200u64 {
+                let state = if k < 50 {
+                    State::Monitor
+                } else {
+                    State::Command
+                };
+                let m = measurement(state, k as usize);
+                let recv_ns = 1000 * (k + 1);
+                if let Some(s) = cycle.state_before(&m, recv_ns) {
+                    cycle.published(&s, recv_ns + 1);
+                }
+                let (mut wait, mut s) = cycle.wait(&m, recv_ns, recv_ns);
+                let mut target = JointTarget {
+                    q: [0.1, 0.5, 0.0, -1.2, 0.0, 0.6, 0.0],
+                    ..Default::default()
+                };
+                target.header.origin_ns = cycle.last_published().map_or(0, |p| p.origin_ns);
+                let fresh = wait.fresh();
+                let _ = fresh(&target);
+                wait.done(&[Some(target), None]);
+                let (answer, _tx) = cycle.answer(&m, &wait, &mut totals);
+                s.sent_ns = recv_ns + 100;
+                if let Some(s) = cycle.state_after(&m, &answer, recv_ns) {
+                    cycle.published(&s, recv_ns + 101);
+                }
+                let _ = cycle.sent(&answer, &s, true, &mut totals);
+                cycle.next((None, false), None, [true, true]);
+            }
+        });
+        assert_eq!(n, 0, "{targets:?}: the cycle allocated on the heap");
+    }
+}
