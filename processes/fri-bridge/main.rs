@@ -88,12 +88,8 @@ impl Node for Bridge {
         let at = self.remote.config().bind;
         self.got = (self.socket.wait_newest(&self.name, Measurement::decode))
             .map_err(|e| format!("receiving on {at}: {e}"))?;
-        let c = &mut self.counters;
-        (c.bad_datagrams, c.stale_skipped, c.foreign) = (
-            self.socket.refused,
-            self.socket.replaced,
-            self.socket.foreign,
-        );
+        let (c, s) = (&mut self.counters, &self.socket);
+        (c.bad_datagrams, c.stale_skipped, c.foreign) = (s.refused, s.replaced, s.foreign);
         Ok(self.got.is_some())
     }
 

@@ -57,6 +57,10 @@ enum Cmd {
         /// Only check the graph file and print what would start.
         #[arg(long)]
         check: bool,
+        /// Add N to every port of the graph ([graph.ports]: FRI, robot, Net F/T), to run a
+        /// second graph beside the first under another --prefix.
+        #[arg(long, value_name = "N", default_value_t = 0)]
+        port_offset: u16,
     },
     /// Stop the running graph: processes in reverse start order, then the supervisor.
     Down {
@@ -162,8 +166,12 @@ pub fn with_node<T>(
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     ipc_types::services::validate_prefix(&cli.prefix)?;
     match cli.command {
-        Cmd::Up { graph, check } => {
-            let g = graph::load(graph.as_deref())?;
+        Cmd::Up {
+            graph,
+            check,
+            port_offset,
+        } => {
+            let g = graph::load(graph.as_deref(), port_offset)?;
             if check {
                 println!("{}: ok", g.origin.display());
                 for (p, bin) in &g.processes {

@@ -1,6 +1,7 @@
 //! Process graph files: which processes `teleimp up` starts, in which order, with which
 //! arguments. Everything is checked before the first process starts.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
@@ -42,6 +43,10 @@ pub struct GraphSettings {
     /// How long a hot-swap candidate may take to become healthy and close to the running
     /// instance.
     pub swap_timeout_s: f64,
+    /// The graph's UDP ports by name (`[graph.ports]`), written `${ports.NAME}` in the
+    /// processes' `args`; `teleimp up --port-offset N` moves them all, so that a second
+    /// graph runs beside the first.
+    pub ports: BTreeMap<String, u16>,
 }
 
 impl Default for GraphSettings {
@@ -55,6 +60,7 @@ impl Default for GraphSettings {
             backoff_max_ms: 2000,
             stable_after_s: 10.0,
             swap_timeout_s: 5.0,
+            ports: BTreeMap::new(),
         }
     }
 }
@@ -131,6 +137,56 @@ fn default_max_restarts() -> u32 {
     5
 }
 
+/// The ports moved by `offset`; each must stay a port (1..=65535) and differ from the
+/// others. An error names the port.
+fn offset_ports(
+    ports: &BTreeMap<String, u16>,
+    offset: u16,
+) -> Result<BTreeMap<String, u16>, (String, String)> {
+    let mut moved = BTreeMap::new();
+    for (name, &port) in ports {
+        let fail = |reason: String| Err((name.clone(), reason));
+        if port == 0 {
+            return fail("0 is not a port: give the port the process is to use".into());
+        }
+        let Some(p) = port.checked_add(offset) else {
+            return fail(format!("{port} + --port-offset {offset} is beyond 65535"));
+        };
+        if let Some((other, _)) = moved.iter().find(|(_, &q)| q == p) {
+            return fail(format!("port {p} is also graph.ports.{other}"));
+        }
+        moved.insert(name.clone(), p);
+    }
+    Ok(moved)
+}
+
+/// `arg` with every `${ports.NAME}` replaced by the graph's port NAME.
+fn expand_ports(arg: &str, ports: &BTreeMap<String, u16>) -> Result<String, String> {
+    let (mut out, mut rest) = (String::new(), arg);
+    while let Some(at) = rest.find("${") {
+        out.push_str(&rest[..at]);
+        let tail = &rest[at + 2..];
+        let end = tail
+            .find('}')
+            .ok_or_else(|| format!("'{arg}': '${{' without its '}}'"))?;
+        let key = &tail[..end];
+        let name = key
+            .strip_prefix("ports.")
+            .ok_or_else(|| format!("'{arg}': only ${{ports.NAME}} is replaced, not ${{{key}}}"))?;
+        let port = ports.get(name).ok_or_else(|| {
+            let known: Vec<&str> = ports.keys().map(String::as_str).collect();
+            format!(
+                "'{arg}': no port '{name}' in [graph.ports] (it has: {})",
+                known.join(", ")
+            )
+        })?;
+        out.push_str(&port.to_string());
+        rest = &tail[end + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
 /// A checked graph, ready to start.
 #[derive(Debug, Clone)]
 pub struct Graph {
@@ -141,8 +197,9 @@ pub struct Graph {
     pub processes: Vec<(ProcessSpec, PathBuf)>,
 }
 
-/// Loads `path`, or the embedded default graph when `None`, and checks it.
-pub fn load(path: Option<&Path>) -> Result<Graph, ConfigError> {
+/// Loads `path`, or the embedded default graph when `None`, and checks it; its ports are
+/// moved by `port_offset`.
+pub fn load(path: Option<&Path>, port_offset: u16) -> Result<Graph, ConfigError> {
     let (file, origin, dir) = match path {
         Some(p) => {
             let file: GraphFile = config::load(p)?;
@@ -159,11 +216,24 @@ pub fn load(path: Option<&Path>) -> Result<Graph, ConfigError> {
             (file, origin, PathBuf::from("."))
         }
     };
-    check(file, origin, dir)
+    check(file, origin, dir, port_offset)
 }
 
-fn check(file: GraphFile, origin: PathBuf, dir: PathBuf) -> Result<Graph, ConfigError> {
+fn check(
+    mut file: GraphFile,
+    origin: PathBuf,
+    dir: PathBuf,
+    port_offset: u16,
+) -> Result<Graph, ConfigError> {
     let bad = |key: String, reason: String| config::invalid(&origin, key, reason);
+    file.graph.ports = offset_ports(&file.graph.ports, port_offset)
+        .map_err(|(name, reason)| bad(format!("graph.ports.{name}"), reason))?;
+    for (i, p) in file.process.iter_mut().enumerate() {
+        for (j, arg) in p.args.iter_mut().enumerate() {
+            *arg = expand_ports(arg, &file.graph.ports)
+                .map_err(|reason| bad(format!("process[{i}].args[{j}]"), reason))?;
+        }
+    }
     let s = &file.graph;
     if !(s.startup_timeout_s > 0.0 && s.startup_timeout_s <= 600.0) {
         return Err(bad(
@@ -344,10 +414,55 @@ pub fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, String> {
 mod tests {
     use super::*;
 
+    #[test]
+    fn ports_are_moved_and_written_into_the_args() {
+        let text = "[graph.ports]\nfri = 50000\nnetft = 50010\n[[process]]\nname = 'a'\n\
+                    binary = '/bin/true'\nargs = ['--bind', '127.0.0.1:${ports.fri}', \
+                    '${ports.netft}${ports.fri}']\n";
+        let file: GraphFile = config::parse(text, Path::new("t.toml")).unwrap();
+        let g = check(file.clone(), "t.toml".into(), ".".into(), 0).unwrap();
+        assert_eq!(
+            g.processes[0].0.args[1..],
+            ["127.0.0.1:50000", "5001050000"]
+        );
+        let g = check(file, "t.toml".into(), ".".into(), 7).unwrap();
+        assert_eq!(g.settings.ports["fri"], 50007);
+        assert_eq!(g.processes[0].0.args[1], "127.0.0.1:50007");
+    }
+
+    #[test]
+    fn bad_ports_and_placeholders_are_named() {
+        let ports = BTreeMap::from([("fri".to_string(), 65530), ("robot".to_string(), 65531)]);
+        let e = offset_ports(&ports, 10).unwrap_err();
+        assert_eq!(e.0, "fri");
+        assert!(e.1.contains("beyond 65535"), "{e:?}");
+        let e = offset_ports(&BTreeMap::from([("x".to_string(), 0)]), 0).unwrap_err();
+        assert!(e.1.contains("0 is not a port"), "{e:?}");
+        let same = BTreeMap::from([("a".to_string(), 5), ("b".to_string(), 5)]);
+        assert!(offset_ports(&same, 0)
+            .unwrap_err()
+            .1
+            .contains("also graph.ports.a"));
+        let e = expand_ports("x${ports.nope}", &ports).unwrap_err();
+        assert!(
+            e.contains("no port 'nope'") && e.contains("fri, robot"),
+            "{e}"
+        );
+        assert!(expand_ports("${HOME}", &ports)
+            .unwrap_err()
+            .contains("only ${ports.NAME}"));
+        assert!(expand_ports("${ports.fri", &ports)
+            .unwrap_err()
+            .contains("without"));
+        let text = "[[process]]\nname = 'a'\nbinary = '/bin/true'\nargs = ['${ports.fri}']\n";
+        let e = parse(text).unwrap_err();
+        assert_eq!(e.key, "process[0].args[0]");
+    }
+
     fn parse(text: &str) -> Result<Graph, ConfigError> {
         let origin = PathBuf::from("g.toml");
         let file: GraphFile = config::parse(text, &origin)?;
-        check(file, origin, PathBuf::from("."))
+        check(file, origin, PathBuf::from("."), 0)
     }
 
     #[test]
