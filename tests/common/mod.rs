@@ -25,6 +25,7 @@ pub const MOCAP_ACQUISITION: &str = env!("CARGO_BIN_EXE_mocap-acquisition");
 pub const ESTIMATOR: &str = env!("CARGO_BIN_EXE_stiffness-estimator");
 pub const MIN_EFFORT: &str = env!("CARGO_BIN_EXE_min-effort-solver");
 pub const CMS_CDS: &str = env!("CARGO_BIN_EXE_cms-cds-solver");
+pub const FT_ACQUISITION: &str = env!("CARGO_BIN_EXE_ft-acquisition");
 
 /// A prefix no other test (or test run) uses.
 pub fn unique_prefix(tag: &str) -> String {
