@@ -47,10 +47,8 @@ pub fn run(a: EstimateArgs) -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    let m = match &a.calibration {
-        Some(path) => EstimatorModel::from_file(path, a.rate)?,
-        None => teleimp_sim::operator::true_estimator_model(a.operator_seed, a.rate),
-    };
+    let simulated = || teleimp_sim::operator::true_estimator_model(a.operator_seed, a.rate);
+    let m = EstimatorModel::choose(a.calibration.as_deref(), a.rate, simulated)?;
     let (model, envelope_config, which) = (m.model, m.envelope, m.which);
     println!("model: {which}");
     let total = std::fs::metadata(&a.emg)

@@ -9,10 +9,12 @@
 //! - [`calibration`]: the least-squares fits of T_F, M_sigma and sigma_0, the MVC and the
 //!   principal axes V, and the residuals of the fits;
 //! - [`OperatorFile`]: one operator's calibration as a TOML file (configs/operator/), and
-//!   [`EstimatorModel::from_file`], the model an estimator reads from one.
+//!   [`EstimatorModel::from_file`], the model an estimator reads from one
+//!   ([`EstimatorModel::choose`]: that, or the caller's fallback without a file).
 //!
 //! Pure and allocation-free per sample. Not for acquisition, timing or processes; the only
-//! file it reads is an operator file, with teleimp_config.
+//! file it reads is an operator file, with teleimp_config. An [`Estimate`] knows the layout
+//! of the sample that carries it (ipc_types::StiffnessEstimate), not how it is sent.
 
 pub mod calibration;
 mod envelope;

@@ -1,5 +1,6 @@
 //! Eq. 1-2: activations -> endpoint force and translational stiffness, and K_h.
 
+use ipc_types::{Header, StiffnessEstimate};
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, Vector3};
 
 use crate::N_EMG;
@@ -59,6 +60,31 @@ pub struct Estimate {
     pub k_h: Matrix6<f64>,
     /// dK_h/dt since the previous estimate (zero for the first).
     pub k_h_dot: Matrix6<f64>,
+}
+
+impl Estimate {
+    /// The estimate as the sample estimator/stiffness carries, from instance `instance`:
+    /// K_h and its rate row-major, computed at `stamp_ns` from the measurement of
+    /// `origin_ns` (the seq is the publisher's).
+    pub fn sample(&self, instance: u64, origin_ns: u64, stamp_ns: u64) -> StiffnessEstimate {
+        StiffnessEstimate {
+            header: Header {
+                seq: 0,
+                stamp_ns,
+                origin_ns,
+            },
+            activation: self.activation,
+            sigma: self.sigma.into(),
+            k_h: row_major(&self.k_h),
+            k_h_dot: row_major(&self.k_h_dot),
+            instance,
+        }
+    }
+}
+
+/// The 36 entries of `m` row by row (nalgebra stores columns).
+fn row_major(m: &Matrix6<f64>) -> [f64; 36] {
+    core::array::from_fn(|i| m[(i / 6, i % 6)])
 }
 
 /// A stiffness estimator over a stream of raw EMG: every sample through the envelope
@@ -142,5 +168,27 @@ mod tests {
         let want = (second.k_h - first.k_h) / 1e-3;
         assert!((second.k_h_dot - want).norm() < 1e-9 * want.norm().max(1.0));
         assert!(want.norm() > 0.0);
+    }
+
+    #[test]
+    fn an_estimate_is_carried_row_major() {
+        let k_h = Matrix6::from_fn(|r, c| (10 * r + c) as f64);
+        let e = Estimate {
+            activation: [0.5; N_EMG],
+            sigma: Vector3::new(1.0, 2.0, 3.0),
+            k_h,
+            k_h_dot: k_h.transpose(),
+        };
+        let s = e.sample(7, 100, 150);
+        assert_eq!(s.k_h[..8], [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 10.0, 11.0]);
+        assert_eq!(s.k_h[6 * 5 + 4], 54.0);
+        assert_eq!(s.k_h_dot[1], 10.0);
+        let copied: Vec<f64> = k_h.transpose().as_slice().to_vec();
+        assert_eq!(s.k_h.to_vec(), copied);
+        assert_eq!(
+            (s.instance, s.header.origin_ns, s.header.stamp_ns),
+            (7, 100, 150)
+        );
+        assert_eq!((s.activation, s.sigma), ([0.5; N_EMG], [1.0, 2.0, 3.0]));
     }
 }

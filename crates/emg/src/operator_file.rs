@@ -154,6 +154,20 @@ pub struct EstimatorModel {
 }
 
 impl EstimatorModel {
+    /// The model an estimator runs with: the operator file `calibration` if one is given
+    /// ([`EstimatorModel::from_file`]), else `fallback()` (the programs' documented
+    /// fallback: the simulated operator's true parameters, which this crate does not know).
+    pub fn choose(
+        calibration: Option<&std::path::Path>,
+        rate_hz: f64,
+        fallback: impl FnOnce() -> Self,
+    ) -> Result<Self, ConfigError> {
+        match calibration {
+            Some(path) => Self::from_file(path, rate_hz),
+            None => Ok(fallback()),
+        }
+    }
+
     /// The calibration of the operator file at `path`, read and checked completely before
     /// anything runs, for EMG at `rate_hz` (the rate it was calibrated at).
     pub fn from_file(path: &std::path::Path, rate_hz: f64) -> Result<Self, ConfigError> {
@@ -489,6 +503,30 @@ mod tests {
             assert_eq!(k, key, "{r}");
             assert!(r.contains(reason), "{key}: {r}");
         }
+    }
+
+    #[test]
+    fn the_model_is_the_operator_file_if_given_else_the_fallback() {
+        let fallback = || EstimatorModel {
+            model: sample().model(),
+            envelope: EnvelopeConfig::default(),
+            which: "fallback".into(),
+        };
+        assert_eq!(
+            EstimatorModel::choose(None, 2000.0, fallback)
+                .unwrap()
+                .which,
+            "fallback"
+        );
+        let path = std::env::temp_dir().join(format!("choose_{}.toml", std::process::id()));
+        std::fs::write(&path, sample().to_toml().unwrap()).unwrap();
+        let m = EstimatorModel::choose(Some(&path), 2000.0, || unreachable!()).unwrap();
+        assert!(m.which.contains("('test_op')"), "{}", m.which);
+        assert_eq!(m.envelope.mvc, sample().mvc);
+        // The file is checked against the EMG's rate; the fallback is not used for a bad file.
+        let e = EstimatorModel::choose(Some(&path), 1000.0, fallback).unwrap_err();
+        assert!(e.to_string().contains("rate_hz"), "{e}");
+        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

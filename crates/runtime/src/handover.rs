@@ -3,7 +3,11 @@
 //! window moves at a boundary so that the consumers see every seq once.
 //!
 //! Pure: the estimator applies a [`Window`] to what it computes, the supervisor chooses the
-//! boundary and sends the two windows of [`Window::handover`].
+//! boundary and sends the two windows of [`Window::handover`]. [`Bookkeeping`] is an
+//! estimator instance's side of it all: which input it takes, where each estimate goes,
+//! what its heartbeat counts and says.
+
+use ipc_types::{process_state, EstimatorCommand, EstimatorCounters};
 
 /// The seqs an instance publishes on the main service: `from <= seq <= until`; the others
 /// go to the standby service.
@@ -125,9 +129,175 @@ pub fn arrival(last: Option<(u64, u64)>, seq: u64, origin_ns: u64) -> Arrival {
     }
 }
 
+/// Where an estimate goes (the value is the index of its port in an instance's pair).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Route {
+    /// The main service (its window holds the seq).
+    Main = 0,
+    /// The standby service.
+    Standby = 1,
+}
+
+/// One estimator instance's bookkeeping around its per-sample chain: which input samples it
+/// takes ([`arrival`]), where each estimate goes ([`Instance`]), what its heartbeat counts
+/// ([`EstimatorCounters`]) and says (running or standby), and when that must go out at
+/// once.
+#[derive(Debug, Clone)]
+pub struct Bookkeeping {
+    /// This instance's id (`--instance`): the commands for it, the estimates it signs.
+    pub id: u64,
+    pub instance: Instance,
+    /// Input and output counts; the window's part is filled in by [`Bookkeeping::counters`].
+    pub counts: EstimatorCounters,
+    /// seq and origin_ns of the newest input sample processed.
+    last: Option<(u64, u64)>,
+    /// The state and window the heartbeat last said.
+    reported: (u64, Window),
+}
+
+impl Bookkeeping {
+    /// A running instance, or a standby candidate.
+    pub fn new(id: u64, standby: bool) -> Self {
+        let instance = Instance::new(standby);
+        Self {
+            id,
+            instance,
+            counts: EstimatorCounters::default(),
+            last: None,
+            reported: (process_state::STARTING, instance.window),
+        }
+    }
+
+    /// A command of the supervisor: applied if it is for this instance.
+    pub fn command(&mut self, c: &EstimatorCommand) {
+        if c.instance == self.id {
+            let (from, until) = (c.publish_from, c.publish_until);
+            self.instance.command(Window { from, until });
+        }
+    }
+
+    /// An input sample of `seq` and `origin_ns`, counted with the gaps before it or a
+    /// restart of the source: `None` if it was already processed (skip it), else the seq of
+    /// the estimate that ends on it, if one does ([`estimate_seq`]).
+    pub fn accept(&mut self, seq: u64, origin_ns: u64) -> Option<Option<u64>> {
+        let c = &mut self.counts;
+        match arrival(self.last, seq, origin_ns) {
+            Arrival::Next { gaps } => c.gaps += gaps,
+            Arrival::SourceRestart => c.source_restarts += 1,
+            Arrival::AlreadySeen => return None,
+        }
+        self.last = Some((seq, origin_ns));
+        c.samples += 1;
+        Some(estimate_seq(seq))
+    }
+
+    /// The estimate of `seq` computed: where it goes (counted).
+    pub fn route(&mut self, seq: u64) -> Route {
+        if self.instance.computed(seq) {
+            self.counts.estimates += 1;
+            Route::Main
+        } else {
+            self.counts.standby_estimates += 1;
+            Route::Standby
+        }
+    }
+
+    /// The heartbeat's state: running while the instance publishes on the main service.
+    pub fn state(&self) -> u64 {
+        if self.instance.active() {
+            process_state::RUNNING
+        } else {
+            process_state::STANDBY
+        }
+    }
+
+    /// Whether the heartbeat must go out at once: the state or the window changed since it
+    /// was last asked (the handover: standby -> running, a window moved).
+    pub fn heartbeat_due(&mut self) -> bool {
+        let now = (self.state(), self.instance.window);
+        let due = now != self.reported;
+        self.reported = now;
+        due
+    }
+
+    /// The exit summary.
+    pub fn summary(&self) -> String {
+        let c = &self.counts;
+        let (samples, estimates, gaps) = (c.samples, c.estimates, c.gaps);
+        format!("stopped after {samples} samples, {estimates} estimates, {gaps} gaps")
+    }
+
+    /// The heartbeat's counters: the counts with the window and the newest seq computed.
+    pub fn counters(&self) -> EstimatorCounters {
+        let i = &self.instance;
+        EstimatorCounters {
+            last_seq: i.last.unwrap_or(0),
+            publish_from: i.window.from,
+            publish_until: i.window.until,
+            late_commands: i.late_commands,
+            ..self.counts
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn command(instance: u64, w: Window) -> EstimatorCommand {
+        EstimatorCommand {
+            instance,
+            publish_from: w.from,
+            publish_until: w.until,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn bookkeeping_counts_input_routes_estimates_and_reports_changes() {
+        let mut b = Bookkeeping::new(7, true);
+        assert_eq!(b.state(), process_state::STANDBY);
+        assert!(
+            b.heartbeat_due(),
+            "the first heartbeat says standby at once"
+        );
+        assert!(!b.heartbeat_due());
+        // Input: in order, a gap of 2, a repeat (skipped), a restart of the source.
+        assert_eq!(b.accept(1, 10), Some(Some(0)));
+        assert_eq!(b.accept(2, 20), Some(None));
+        assert_eq!(b.accept(5, 50), Some(Some(2)));
+        assert_eq!((b.accept(5, 50), b.accept(3, 30)), (None, None));
+        assert_eq!(b.accept(0, 60), Some(None));
+        let c = b.counters();
+        assert_eq!((c.samples, c.gaps, c.source_restarts), (4, 2, 1));
+        assert_eq!(b.summary(), "stopped after 4 samples, 0 estimates, 2 gaps");
+        // Commands for another instance are not this one's.
+        let (old, new) = Window::handover(10);
+        b.command(&command(8, new));
+        assert_eq!(b.instance.window, Window::NONE);
+        assert!(!b.heartbeat_due());
+        b.command(&command(7, new));
+        assert!(b.heartbeat_due(), "a moved window is reported at once");
+        assert_eq!(b.route(10), Route::Standby);
+        assert!(!b.heartbeat_due());
+        assert_eq!(b.route(11), Route::Main);
+        assert_eq!(b.state(), process_state::RUNNING);
+        assert!(b.heartbeat_due(), "standby -> running is reported at once");
+        let c = b.counters();
+        assert_eq!((c.estimates, c.standby_estimates, c.last_seq), (1, 1, 11));
+        assert_eq!(
+            (c.publish_from, c.publish_until, c.late_commands),
+            (11, u64::MAX, 0)
+        );
+        // The running side: its end at 10 comes after 11 was computed.
+        let mut r = Bookkeeping::new(1, false);
+        assert_eq!(r.state(), process_state::RUNNING);
+        assert_eq!(r.route(11), Route::Main);
+        r.command(&command(1, old));
+        assert_eq!(r.counters().late_commands, 1);
+        assert_eq!(r.route(12), Route::Standby);
+        assert_eq!(r.state(), process_state::STANDBY);
+    }
 
     #[test]
     fn an_instance_follows_its_window_and_counts_late_commands() {

@@ -416,6 +416,24 @@ impl<T: Sample> Polled<T> {
         self.receive_all_from(|_, s| f(s))
     }
 
+    /// As [`Polled::receive_all`] with an `f` that can fail: stops at its first error (the
+    /// samples after it stay pending) and returns it.
+    pub fn try_receive_all<E: From<IceoryxError>>(
+        &self,
+        mut f: impl FnMut(&T) -> Result<(), E>,
+    ) -> Result<usize, E> {
+        let mut n = 0;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(lazy_err(|| format!("cannot receive on '{}'", self.name)))?
+        {
+            f(sample.payload())?;
+            n += 1;
+        }
+        Ok(n)
+    }
+
     /// As [`Polled::receive_all`], with the id of the publisher that sent each sample
     /// (several publishers may share a service, each numbering its own samples).
     pub fn receive_all_from(&self, mut f: impl FnMut(u128, &T)) -> Result<usize, IceoryxError> {
@@ -493,6 +511,15 @@ impl<T: Sample> Subscriber<T> {
     pub fn receive_all(&self, f: impl FnMut(&T)) -> Result<usize, IceoryxError> {
         self.drain_events()?;
         self.polled.receive_all(f)
+    }
+
+    /// As [`Polled::try_receive_all`].
+    pub fn try_receive_all<E: From<IceoryxError>>(
+        &self,
+        f: impl FnMut(&T) -> Result<(), E>,
+    ) -> Result<usize, E> {
+        self.drain_events()?;
+        self.polled.try_receive_all(f)
     }
 
     /// As [`Subscriber::receive_all`], with the id of each sample's publisher.
