@@ -3,17 +3,19 @@
 //! once and in order, each handover adding no more to the sample-to-sample change than the
 //! swap's agreement tolerance, each sample carrying its producer's instance id; the robot loop
 //! keeps answering. Then candidates that fail (a bad config, a crash on start, a different
-//! model, a process that cannot be swapped) leave the running estimator in place.
+//! model, a process that cannot be swapped) leave the running estimator in place. And an old
+//! instance stalled at the handover (SIGSTOP) does not break the stream's order: the new
+//! instance holds its first estimates back until the old one's last is out.
 
 mod common;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use common::*;
-use ipc_types::services::STIFFNESS;
-use ipc_types::StiffnessEstimate;
+use ipc_types::services::{ESTIMATOR_CONTROL, STIFFNESS};
+use ipc_types::{EstimatorCommand, EstimatorCounters, StiffnessEstimate};
 use teleimp_runtime::Context;
 
 #[derive(Debug, Clone, Copy)]
@@ -74,16 +76,21 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
     v[((v.len() - 1) as f64 * p).round() as usize]
 }
 
-#[test]
-fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
-    let (mut g, _) = SimGraph::start_graph("swap", |dir, port| {
+/// The full graph, a candidate that never agrees given up after 2 s.
+fn swap_graph(tag: &str) -> SimGraph {
+    SimGraph::start_graph(tag, |dir, port| {
         let graph = write_full_graph(dir, port, "");
         let text = std::fs::read_to_string(&graph).unwrap();
-        // A candidate that never agrees is given up after 2 s.
         let text = text.replace("[graph]\n", "[graph]\nswap_timeout_s = 2.0\n");
         std::fs::write(&graph, text).unwrap();
         graph
-    });
+    })
+    .0
+}
+
+#[test]
+fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
+    let mut g = swap_graph("swap");
     let prefix = g.prefix.clone();
     let first = g
         .obs()
@@ -294,4 +301,92 @@ fn twenty_swaps_without_a_gap_and_failing_candidates_change_nothing() {
     let pid = still.pid;
     g.down();
     assert_graph_gone(&prefix, &[pid, running.pid, first.pid]);
+}
+
+/// Stops `pid` (SIGSTOP) for `stall` as soon as the supervisor sends its first window command
+/// (the handover) on estimator/control; false if none came within 10 s.
+fn stall_at_handover(prefix: String, pid: u64, stall: Duration) -> std::thread::JoinHandle<bool> {
+    std::thread::spawn(move || {
+        let name = format!("test-stall-{}", std::process::id());
+        let ctx = Context::without_signal_handler(&name, &prefix).unwrap();
+        let sub = ctx
+            .subscriber::<EstimatorCommand>(&ESTIMATOR_CONTROL)
+            .unwrap();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(10) {
+            if sub.receive_all(|_| {}).unwrap() > 0 {
+                signal(pid, libc::SIGSTOP);
+                std::thread::sleep(stall);
+                signal(pid, libc::SIGCONT);
+                return true;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        false
+    })
+}
+
+#[test]
+fn an_old_instance_stalled_at_the_handover_keeps_the_stream_in_order() {
+    let mut g = swap_graph("swap-stall");
+    let prefix = g.prefix.clone();
+    let old = g
+        .obs()
+        .wait_for("stiffness-estimator", Duration::from_secs(10), |h| {
+            h.counters_as::<EstimatorCounters>().estimates > 200
+        });
+    let stop = Arc::new(AtomicBool::new(false));
+    let recorder = record(prefix.clone(), stop.clone());
+    std::thread::sleep(Duration::from_millis(300));
+    // The old instance stops for longer than the boundary is ahead (50 ms): the new one
+    // reaches its first seq while the old one is still short of its last.
+    let stalled = stall_at_handover(prefix.clone(), old.pid, Duration::from_millis(80));
+    let out = teleimp(&prefix, &["swap", "stiffness-estimator"]);
+    let timeline = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(stalled.join().unwrap(), "no handover command seen");
+    assert!(
+        out.status.success(),
+        "the swap failed: {timeline}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let new = g.obs().fresh("stiffness-estimator");
+    stop.store(true, Ordering::Relaxed);
+    let seen = recorder.join().unwrap();
+    println!("{timeline}");
+
+    for w in seen.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        assert_eq!(
+            (b.seq, b.instance - a.instance <= 1),
+            (a.seq + 1, true),
+            "seq {} (instance {}) followed by {} (instance {})",
+            a.seq,
+            a.instance,
+            b.seq,
+            b.instance
+        );
+    }
+    let ends = (
+        seen.first().unwrap().instance,
+        seen.last().unwrap().instance,
+    );
+    assert_eq!(ends, (1, 2), "one handover, from instance 1 to 2");
+    let c = new.counters_as::<EstimatorCounters>();
+    println!(
+        "{} estimates seen in order; instance 2 held {} back, {} hold timeouts, {} superseded",
+        seen.len(),
+        c.held_back,
+        c.hold_timeouts,
+        c.superseded
+    );
+    assert_eq!(new.instance, 2);
+    assert!(
+        c.held_back > 0,
+        "the new instance did not wait for the stalled one"
+    );
+    assert_eq!(c.hold_timeouts, 0, "an 80 ms stall is within the hold-back");
+    let pid = new.pid;
+    g.down();
+    assert_graph_gone(&prefix, &[pid, old.pid]);
 }

@@ -575,6 +575,14 @@ heartbeat_counters! {
         late_commands,
         /// Times sensors/emg started over (a restarted or looping source).
         source_restarts,
+        /// Estimates held back at the start of a window until the previous instance's last
+        /// one was out on estimator/stiffness (teleimp_runtime::handover::Gate).
+        held_back,
+        /// Hold-backs ended because the previous instance did not come in time.
+        hold_timeouts,
+        /// Estimates not published because another instance had already published that
+        /// seq or a later one.
+        superseded,
     }
 
     /// The solvers' counters.

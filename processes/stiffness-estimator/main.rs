@@ -3,17 +3,16 @@
 //! that sample's origin_ns and this instance's id.
 //!
 //! The model (teleimp_emg::EstimatorModel::choose): the operator file of `--calibration`
-//! (configs/operator/NAME.toml, written by `teleimp calibrate`), checked completely before
-//! the process joins the graph; without one, the simulated operator's true parameters for
-//! `--operator-seed` (the same seed as emg-acquisition's). It prints which. A new instance
-//! warms its filters from the EMG service's one-second history.
+//! (written by `teleimp calibrate`), checked before the process joins the graph, or the
+//! simulated operator's true parameters for `--operator-seed` (emg-acquisition's seed). It
+//! prints which. A new instance warms its filters from the EMG service's one-second history.
 //!
 //! Hot-swap (teleimp_runtime::handover): the estimate that ends on EMG sample n (n odd) has
-//! seq n / 2, so every instance numbers the same input the same way. An instance publishes on
-//! estimator/stiffness only the seqs of its window (all of them, or none with --standby);
-//! the others go to estimator/standby, where the supervisor compares a candidate with the
-//! running instance. The supervisor moves the windows (estimator/control) so that the old
-//! instance ends at a seq S and the new one starts at S + 1.
+//! seq n / 2 in every instance. An instance publishes on estimator/stiffness the seqs of its
+//! window (all, or none with --standby), the others on estimator/standby, where the
+//! supervisor compares a candidate with the running instance. The supervisor moves the
+//! windows (estimator/control): the old instance ends at S, the new one starts at S + 1 but
+//! holds it back until S is out on estimator/stiffness (at most 100 ms): the stream's order.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -23,7 +22,7 @@ use ipc_types::{monotonic_ns, EmgSample, EstimatorCommand, EstimatorCounters, St
 use teleimp_emg::{Estimator, EstimatorModel};
 use teleimp_runtime::handover::Bookkeeping;
 use teleimp_runtime::node::{self, Error, Node};
-use teleimp_runtime::{Context, ProcessArgs, Publisher, Subscriber};
+use teleimp_runtime::{Context, Polled, ProcessArgs, Publisher, Subscriber};
 
 #[derive(Debug, clap::Args)]
 struct Args {
@@ -42,6 +41,7 @@ struct Args {
 struct EstimatorNode {
     emg: Subscriber<EmgSample>,
     control: Subscriber<EstimatorCommand>,
+    published: Polled<StiffnessEstimate>,
     core: Core,
 }
 
@@ -83,20 +83,24 @@ impl Node for EstimatorNode {
         Ok(Self {
             emg: ctx.subscriber(&EMG)?,
             control: ctx.subscriber(&ESTIMATOR_CONTROL)?,
+            published: ctx.polled(&STIFFNESS)?,
             core,
         })
     }
 
     fn wait(&mut self, max: Duration) -> Result<bool, Error> {
         let fds = [self.emg.raw_fd(), self.control.raw_fd()];
-        Ok(teleimp_runtime::wait_any_readable(&fds, max)?)
+        let (max, anyway) = self.core.books.sleep(max);
+        Ok(teleimp_runtime::wait_any_readable(&fds, max)? || anyway)
     }
 
     fn on_wake(&mut self) -> Result<(), Error> {
         // Commands first: a window that moves applies to the samples of this wake-up.
-        let core = &mut self.core;
-        self.control.receive_all(|c| core.books.command(c))?;
-        self.emg.try_receive_all(|s| core.estimate(s))?;
+        let Core { ports, books, .. } = &mut self.core;
+        self.control.receive_all(|c| books.command(c))?;
+        self.published.receive_all(|e| books.seen(e))?;
+        books.release(|r, seq, e| ports[r as usize].send_as(seq, e))?;
+        self.emg.try_receive_all(|s| self.core.estimate(s))?;
         Ok(())
     }
 
@@ -125,16 +129,15 @@ impl Core {
     /// One EMG sample through the envelope chain; at an odd seq, the estimate (eq. 1-2)
     /// on the service its window says.
     fn estimate(&mut self, s: &EmgSample) -> Result<(), Error> {
-        let Some(at) = self.books.accept(s.header.seq, s.header.origin_ns) else {
+        let (ports, books, estimator) = (&self.ports, &mut self.books, &mut self.estimator);
+        let Some(at) = books.accept(s.header.seq, s.header.origin_ns) else {
             return Ok(());
         };
-        let p = self.estimator.sample(&s.raw);
+        let p = estimator.sample(&s.raw);
         let Some(seq) = at else { return Ok(()) };
-        let e = self.estimator.estimate(&p);
-        let e = e.sample(self.books.id, s.header.origin_ns, monotonic_ns());
-        let port = &self.ports[self.books.route(seq) as usize];
-        port.set_next_seq(seq);
-        Ok(port.send(e)?)
+        let e = estimator.estimate(&p);
+        let e = e.sample(books.id, s.header.origin_ns, monotonic_ns());
+        Ok(books.publish(seq, e, |r, seq, e| ports[r as usize].send_as(seq, e))?)
     }
 }
 

@@ -342,6 +342,13 @@ impl<T: Sample> Publisher<T> {
         self.seq.set(seq);
     }
 
+    /// Sends `value` as seq `seq` (a stream numbered by its input, such as a hot-swap
+    /// instance's), as [`Publisher::send`] does.
+    pub fn send_as(&self, seq: u64, value: T) -> Result<(), IceoryxError> {
+        self.set_next_seq(seq);
+        self.send(value)
+    }
+
     /// Sends `value` with the next sequence number and notifies the listeners; looks for
     /// new subscribers now and then (see [`Publisher::maintain`]).
     pub fn send(&self, value: T) -> Result<(), IceoryxError> {

@@ -14,7 +14,8 @@
 //! - [`realtime`]: optional SCHED_FIFO / affinity / mlockall, applied when permitted;
 //! - [`ProcessArgs`]: the command-line flags every process shares;
 //! - [`clock::SampleClock`]: the absolute-time sample clock of the acquisition processes;
-//! - [`handover`]: the hot-swap handover window of a stream between two instances.
+//! - [`handover`]: the hot-swap handover of a stream between two instances: the windows,
+//!   the order on the main service, an estimator instance's bookkeeping.
 //! - [`log_limit`]: at most a few log lines of one kind per second.
 //!
 //! It is not for algorithms (those live in the pure crates) nor for the layout of the

@@ -44,6 +44,10 @@ use stream::{HotSwapStream, SwapSample, Taps};
 const KEEP: u64 = 2000;
 /// How long the handover may take to show the candidate's first sample on the main stream.
 const HANDOVER_TIMEOUT: Duration = Duration::from_secs(2);
+/// How long the old instance's last sample (the boundary's) is waited for on the main stream
+/// before the old instance is stopped anyway. The candidate holds its first samples back
+/// until that one is out, for at most 100 ms (teleimp_runtime::handover::HOLD_MAX).
+const LAST_OLD_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// The hot-swappable processes of the graph, each with its stream, opened once.
 pub struct HotSwaps {
@@ -422,7 +426,6 @@ impl<S: HotSwapStream> Attempt<'_, S> {
             Ok(self.streams.seen.newest_running() > boundary)
         })?;
         let taken = self.streams.seen.running_after(boundary).copied();
-        let last_old = self.streams.seen.running_at(boundary).copied();
         let first_after = taken.map(|t| (t.header().seq, t.instance()));
         let failed = match decide::handover(exit.is_some(), passed, first_after, new) {
             Handover::Done => None,
@@ -446,6 +449,15 @@ impl<S: HotSwapStream> Attempt<'_, S> {
             return Err(f.into());
         }
         let taken = taken.expect("a done handover has a sample after the boundary");
+        // The old instance is stopped only once its last sample is out (or it ended, or it is
+        // too late for it): a slow old instance is not cut off before the boundary.
+        let slot = self.plan.slot;
+        sup.wait_for(self.ports, self.ws, LAST_OLD_TIMEOUT, |sup| {
+            self.streams.drain(new)?;
+            let running = Running::of(sup.slot(slot).pid(), self.plan.old_pid);
+            Ok(running != Running::Same || self.streams.seen.running_at(boundary).is_some())
+        })?;
+        let last_old = self.streams.seen.running_at(boundary).copied();
         let detail = match last_old {
             Some(o) if taken.header().seq == boundary + 1 => format!(
                 "seq {} from instance {}, seq {} from instance {new}: {:.3} ms apart, relative \
