@@ -392,6 +392,13 @@ impl<T: Sample> Publisher<T> {
         self.seq.set(seq);
     }
 
+    /// Sends `value` as seq `seq` (a stream numbered by its input, such as a hot-swap
+    /// instance's), as [`Publisher::send`] does.
+    pub fn send_as(&self, seq: u64, value: T) -> Result<(), IceoryxError> {
+        self.set_next_seq(seq);
+        self.send(value)
+    }
+
     /// Sends `value` with the next sequence number and notifies the listeners; looks for
     /// new subscribers now and then (see [`Publisher::maintain`]).
     pub fn send(&self, value: T) -> Result<(), IceoryxError> {
@@ -464,6 +471,24 @@ impl<T: Sample> Polled<T> {
     /// Calls `f` with every pending sample, oldest first; returns how many there were.
     pub fn receive_all(&self, mut f: impl FnMut(&T)) -> Result<usize, IceoryxError> {
         self.receive_all_from(|_, s| f(s))
+    }
+
+    /// As [`Polled::receive_all`] with an `f` that can fail: stops at its first error (the
+    /// samples after it stay pending) and returns it.
+    pub fn try_receive_all<E: From<IceoryxError>>(
+        &self,
+        mut f: impl FnMut(&T) -> Result<(), E>,
+    ) -> Result<usize, E> {
+        let mut n = 0;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(lazy_err(|| format!("cannot receive on '{}'", self.name)))?
+        {
+            f(sample.payload())?;
+            n += 1;
+        }
+        Ok(n)
     }
 
     /// As [`Polled::receive_all`], with the id of the publisher that sent each sample
@@ -543,6 +568,15 @@ impl<T: Sample> Subscriber<T> {
     pub fn receive_all(&self, f: impl FnMut(&T)) -> Result<usize, IceoryxError> {
         self.drain_events()?;
         self.polled.receive_all(f)
+    }
+
+    /// As [`Polled::try_receive_all`].
+    pub fn try_receive_all<E: From<IceoryxError>>(
+        &self,
+        f: impl FnMut(&T) -> Result<(), E>,
+    ) -> Result<usize, E> {
+        self.drain_events()?;
+        self.polled.try_receive_all(f)
     }
 
     /// As [`Subscriber::receive_all`], with the id of each sample's publisher.
