@@ -223,7 +223,16 @@ fn files_with_bad_rows_are_refused_with_the_line() {
                 l
             },
             "bad.csv:11:",
-            "the wrist quaternion has norm 0.000",
+            "the wrist quaternion (wrist_qw..wrist_qz) has norm 0.000",
+        ),
+        (
+            {
+                let mut l = lines.clone();
+                l[6] = "0.04,1e308,0.2,0.3,1,0,0,0,0.3,0.2,0.8,0.2,0.4,1.2,7".into();
+                l
+            },
+            "bad.csv:7:",
+            "column 2 (wrist_x): 1e308 m is outside the physical range -10..=10 m",
         ),
         (
             {

@@ -96,3 +96,83 @@ fn offline_estimates_equal_the_pipeline_and_bad_rows_are_named() {
     ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("--rate 500 Hz"));
 }
+
+#[test]
+fn absurd_operator_files_and_values_are_refused_by_name() {
+    let tmp = TempDir::new(&format!("estimate-bounds-{}", std::process::id()));
+    let emg = tmp.0.join("emg.csv");
+    std::fs::write(
+        &emg,
+        "time_s,emg1,emg2,emg3,emg4,emg5,emg6,emg7,emg8\n0,0,0,0,0,0,0,0,0\n0.0005,0,0,0,1e308,0,0,0,0\n",
+    )
+    .unwrap();
+    let out = tmp.0.join("out.csv");
+    let estimate = |calibration: Option<&std::path::Path>| {
+        let mut args = vec![
+            "estimate",
+            "--emg",
+            emg.to_str().unwrap(),
+            "--rate",
+            "2000",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if let Some(c) = calibration {
+            args.extend(["--calibration", c.to_str().unwrap()]);
+        }
+        let o = run_teleimp(&args);
+        assert_eq!(o.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(!err.contains("panicked"), "{err}");
+        err
+    };
+    // A 1 GiB sparse operator file: refused by its size, unread.
+    let huge = tmp.0.join("huge.toml");
+    std::fs::File::create(&huge)
+        .unwrap()
+        .set_len(1 << 30)
+        .unwrap();
+    let err = estimate(Some(&huge));
+    assert!(
+        err.contains(&format!(
+            "{}: the file holds 1073741824 bytes (1.0 GiB): an operator file may hold at most \
+             1048576 bytes (1.0 MiB); refused unread",
+            huge.display()
+        )),
+        "{err}"
+    );
+    // sigma_0 = 1e308 N/m: finite, but not a stiffness; named with its line.
+    let shipped = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/operator/sim_operator_1.toml"
+    ))
+    .unwrap();
+    let line = 1 + shipped[..shipped.find("sigma_0 = [").unwrap()]
+        .matches('\n')
+        .count();
+    let absurd = tmp.0.join("absurd.toml");
+    std::fs::write(
+        &absurd,
+        shipped
+            .replace("sigma_0 = [", "sigma_0 = [1e308, ")
+            .replacen(", 201.4560211123715", "", 1),
+    )
+    .unwrap();
+    let err = estimate(Some(&absurd));
+    assert!(
+        err.contains(&format!(
+            "{}:{line}: key 'sigma_0[0]': 1e308 N/m is outside the physical range -10000..=10000",
+            absurd.display()
+        )),
+        "{err}"
+    );
+    // An EMG value of 1e308 V: named with its file, line, column and value.
+    let err = estimate(None);
+    assert!(
+        err.contains(&format!(
+            "{}:3: column 5 (emg4): 1e308 V is outside the physical range -10..=10 V",
+            emg.display()
+        )),
+        "{err}"
+    );
+}

@@ -612,3 +612,27 @@ fn rotated_recordings_split_the_stream_without_loss() {
         "a hole or a repeat between rotated files"
     );
 }
+
+#[test]
+fn a_directory_or_a_full_disk_as_the_output_is_named() {
+    let prefix = unique_prefix("out");
+    let tmp = TempDir::new(&prefix);
+    // A directory: refused before anything is recorded (no graph needed).
+    let out = teleimp(&prefix, &["record", "--out", tmp.0.to_str().unwrap()]);
+    refused(&out, &tmp.0, &format!("{} is a directory", tmp.0.display()));
+    let file = tmp.0.join("some.mcap");
+    std::fs::create_dir(&file).unwrap();
+    let out = teleimp(&prefix, &["replay", file.to_str().unwrap()]);
+    refused(
+        &out,
+        &file,
+        &format!("{} is a directory (not an MCAP file)", file.display()),
+    );
+    // Writes to /dev/full fail with ENOSPC, as on a full disk.
+    let out = teleimp(&prefix, &["record", "--out", "/dev/full", "--seconds", "1"]);
+    refused(
+        &out,
+        Path::new("/dev/full"),
+        "disk full (ENOSPC) writing /dev/full",
+    );
+}

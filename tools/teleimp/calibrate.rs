@@ -65,6 +65,10 @@ const PUSHES: Layout = Layout {
     columns: &[
         "emg1", "emg2", "emg3", "emg4", "emg5", "emg6", "emg7", "emg8", "fx", "fy", "fz",
     ],
+    limits: {
+        use teleimp_replay::limits::{EMG_V as E, FORCE_N as F};
+        &[E, E, E, E, E, E, E, E, F, F, F]
+    },
 };
 const STIFFNESS: Layout = Layout {
     stream: "calibration stiffness trials",
@@ -72,6 +76,10 @@ const STIFFNESS: Layout = Layout {
         "emg1", "emg2", "emg3", "emg4", "emg5", "emg6", "emg7", "emg8", "trial", "k11", "k12",
         "k13", "k21", "k22", "k23", "k31", "k32", "k33",
     ],
+    limits: {
+        use teleimp_replay::limits::{COUNT as C, EMG_V as E, STIFFNESS_N_PER_M as K};
+        &[E, E, E, E, E, E, E, E, C, K, K, K, K, K, K, K, K, K]
+    },
 };
 
 #[derive(Args, Debug)]

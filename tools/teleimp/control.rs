@@ -122,8 +122,10 @@ pub fn logs(prefix: &str, name: &str) -> Result<(), Error> {
     if path.is_empty() {
         return Err(format!("'{name}' is not started by the supervisor: it has no log").into());
     }
-    let body = std::fs::read_to_string(&path).map_err(|e| format!("cannot read {path}: {e}"))?;
+    // Copied through, not read whole: a log grows for as long as its process runs.
+    let mut file = std::fs::File::open(&path).map_err(|e| format!("cannot read {path}: {e}"))?;
     println!("==> {path} <==");
-    print!("{body}");
+    let mut out = std::io::stdout().lock();
+    std::io::copy(&mut file, &mut out).map_err(|e| format!("cannot copy {path}: {e}"))?;
     Ok(())
 }

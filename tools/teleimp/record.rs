@@ -29,7 +29,7 @@ use ipc_types::{monotonic_ns, process_state, RecorderCounters, Sample, SampleVis
 use teleimp_recording::schema::{ros2msg, schema_name};
 use teleimp_recording::{cdr, recover, RecordingWriter, Selection, WriterOptions};
 use teleimp_runtime::{
-    iceoryx_config, shutdown, Context, HeartbeatSender, IceoryxError, Subscriber,
+    config, iceoryx_config, shutdown, Context, HeartbeatSender, IceoryxError, Subscriber,
 };
 
 use teleimp_supervisor::graph;
@@ -743,19 +743,19 @@ fn metadata_records(
         let (text, dir) = if path == Path::new(graph::DEFAULT_GRAPH_NAME) {
             (graph::DEFAULT_GRAPH.to_string(), None)
         } else {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("--graph {}: cannot read the file: {e}", path.display()))?;
+            let text =
+                config::read_text(path, graph::GRAPH_CAP).map_err(|e| format!("--graph {e}"))?;
             (text, path.parent().map(Path::to_path_buf))
         };
         graph.insert("origin".to_string(), path.display().to_string());
         graph.insert("text".to_string(), text.clone());
-        match teleimp_runtime::config::parse::<graph::GraphFile>(&text, path) {
+        match config::parse::<graph::GraphFile>(&text, path) {
             Ok(g) => {
                 for p in &g.process {
                     for w in p.args.windows(2).filter(|w| w[0] == "--config") {
                         let file = dir.as_deref().unwrap_or(Path::new(".")).join(&w[1]);
-                        let text = std::fs::read_to_string(&file)
-                            .unwrap_or_else(|e| format!("cannot read {}: {e}", file.display()));
+                        let text = config::read_text(&file, config::CONFIG_CAP)
+                            .unwrap_or_else(|e| format!("not stored: {e}"));
                         configs.insert(format!("{} --config {}", p.name, w[1]), text);
                     }
                 }
@@ -789,8 +789,8 @@ fn metadata_records(
         );
     }
     for f in files {
-        let text = std::fs::read_to_string(&f)
-            .unwrap_or_else(|e| format!("cannot read {}: {e}", f.display()));
+        let text = config::read_text(&f, teleimp_emg::OPERATOR_FILE_CAP)
+            .unwrap_or_else(|e| format!("not stored: {e}"));
         calibration.insert(f.display().to_string(), text);
     }
     Ok(vec![

@@ -4,7 +4,9 @@
 //! [`Validate`] for what its types cannot say (ranges, matrices that must be positive
 //! definite). [`load_validated`] reads a file, or takes the built-in defaults, and runs the
 //! same validation on both; any refusal becomes one [`ConfigError`] that names the file, the
-//! line, the key and the reason, before anything starts.
+//! line, the key and the reason, before anything starts. Files are read through
+//! [`read_text`], which refuses a file larger than the cap of its kind ([`CONFIG_CAP`])
+//! unread.
 //!
 //! Not for where files live or which process reads which: the processes and the CLI decide.
 //! Depends on serde and toml only, so the pure crates can validate their own parameters.
@@ -40,15 +42,155 @@ impl fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
-/// Reads and parses `path`.
-pub fn load<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+/// The most a file that is read whole may hold, and what such a file is (for the refusal).
+///
+/// Every text file taken from outside (configuration, graph, operator calibration, URDF) is
+/// read through [`read_text`] with the cap of its kind, so a wrong path (a recording, a log,
+/// a device, a 1 GB sparse file) is refused at once by its size instead of being held whole
+/// in memory and parsed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SizeCap {
+    pub bytes: u64,
+    /// What a file of this kind is, with its article: "a configuration file".
+    pub what: &'static str,
+}
+
+/// Process, solver, simulator and scenario configuration files: 1 MiB. The largest
+/// shipped is 2.9 kB (configs/fri-bridge/default.toml) and every value of such a file is a
+/// few numbers; a cap some 350 times that leaves room for comments and hand-made files and
+/// still refuses anything that is not a configuration before it is read.
+pub const CONFIG_CAP: SizeCap = SizeCap {
+    bytes: 1 << 20,
+    what: "a configuration file",
+};
+
+/// A byte count for a person: `1073741824 bytes (1.0 GiB)`.
+pub fn bytes_text(n: u64) -> String {
+    const UNITS: [&str; 4] = ["KiB", "MiB", "GiB", "TiB"];
+    let mut v = n as f64;
+    let mut unit = None;
+    for u in UNITS {
+        if v < 1024.0 {
+            break;
+        }
+        v /= 1024.0;
+        unit = Some(u);
+    }
+    match unit {
+        Some(u) => format!("{n} bytes ({v:.1} {u})"),
+        None => format!("{n} bytes"),
+    }
+}
+
+/// Reads the text file `path` whole, refusing it unread when it holds more than `cap`, and
+/// refusing it as soon as more than `cap` bytes came from it (a file that grows while it is
+/// read, a pipe, a device such as /dev/zero). A directory is refused by name. The error
+/// names the file, its size and the cap.
+pub fn read_text(path: &Path, cap: SizeCap) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let refuse = |reason: String| ConfigError {
         file: path.to_path_buf(),
         line: None,
         key: String::new(),
-        reason: format!("cannot read the file: {e}"),
-    })?;
-    parse(&text, path)
+        reason,
+    };
+    let file =
+        std::fs::File::open(path).map_err(|e| refuse(format!("cannot read the file: {e}")))?;
+    let meta = file
+        .metadata()
+        .map_err(|e| refuse(format!("cannot read the file: {e}")))?;
+    if meta.is_dir() {
+        return Err(refuse(format!("is a directory, not {}", cap.what)));
+    }
+    let limit = || {
+        format!(
+            "{} may hold at most {}; refused unread",
+            cap.what,
+            bytes_text(cap.bytes)
+        )
+    };
+    if meta.len() > cap.bytes {
+        return Err(refuse(format!(
+            "the file holds {}: {}",
+            bytes_text(meta.len()),
+            limit()
+        )));
+    }
+    let mut text = String::new();
+    file.take(cap.bytes + 1)
+        .read_to_string(&mut text)
+        .map_err(|e| refuse(format!("cannot read the file: {e}")))?;
+    if text.len() as u64 > cap.bytes {
+        return Err(refuse(format!(
+            "more than {} came from it (it grew while read, or is not a regular file): {} \
+             may hold at most that",
+            bytes_text(cap.bytes),
+            cap.what
+        )));
+    }
+    Ok(text)
+}
+
+/// Reads and parses `path`, a configuration file ([`CONFIG_CAP`]).
+pub fn load<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
+    load_capped(path, CONFIG_CAP)
+}
+
+/// Reads and parses `path`, a file of the kind of `cap`.
+pub fn load_capped<T: DeserializeOwned>(path: &Path, cap: SizeCap) -> Result<T, ConfigError> {
+    parse(&read_text(path, cap)?, path)
+}
+
+/// The 1-based line of the dotted `key` (`process[1].binary`, `t_f[1][2]`) in the TOML
+/// `text`: where its value is written, or where the deepest table or array on its path
+/// is when the key itself is not in the file. None when not even its first part is (a
+/// default value), or when `text` is not TOML.
+pub fn line_of_key(text: &str, key: &str) -> Option<usize> {
+    use toml::de::{DeTable, DeValue};
+    enum Part<'a> {
+        Key(&'a str),
+        Index(usize),
+    }
+    let mut parts = Vec::new();
+    for dotted in key.split('.') {
+        let (name, mut rest) = match dotted.find('[') {
+            Some(i) => dotted.split_at(i),
+            None => (dotted, ""),
+        };
+        if !name.is_empty() {
+            parts.push(Part::Key(name));
+        }
+        while let Some(r) = rest.strip_prefix('[') {
+            let (index, after) = r.split_once(']')?;
+            parts.push(Part::Index(index.parse().ok()?));
+            rest = after;
+        }
+    }
+    let line = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
+    let doc = DeTable::parse(text).ok()?;
+    let mut at: Option<usize> = None;
+    let mut table = Some(doc.get_ref());
+    let mut value: Option<&DeValue> = None;
+    for part in parts {
+        let next = match (part, table, value) {
+            (Part::Key(name), Some(t), _) => t
+                .iter()
+                .find(|(k, _)| k.get_ref().as_ref() == name)
+                .map(|(k, v)| (k.span().start, v)),
+            (Part::Index(i), _, Some(DeValue::Array(a))) => a.get(i).map(|v| (v.span().start, v)),
+            _ => None,
+        };
+        let Some((offset, v)) = next else {
+            break;
+        };
+        at = Some(line(offset));
+        value = Some(v.get_ref());
+        table = match v.get_ref() {
+            DeValue::Table(t) => Some(t),
+            _ => None,
+        };
+    }
+    at
 }
 
 /// Loads and validates `path`, or without one the built-in `text` of the file
@@ -61,14 +203,23 @@ pub fn load_or_builtin<T>(
 where
     T: DeserializeOwned + Validate,
 {
-    let (value, origin) = match path {
-        Some(p) => (load::<T>(p)?, p.to_path_buf()),
+    match path {
+        Some(p) => load_and_validate(p),
         None => {
             let origin = PathBuf::from(format!("<built-in {builtin_name}>"));
-            (parse::<T>(text, &origin)?, origin)
+            let value: T = parse(text, &origin)?;
+            value.validate().map_err(|e| e.located(&origin, text))?;
+            Ok(value)
         }
-    };
-    value.validate().map_err(|e| e.at(&origin))?;
+    }
+}
+
+/// Reads, parses and validates the configuration file `path`; a refused value is named
+/// with its line.
+fn load_and_validate<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
+    let text = read_text(path, CONFIG_CAP)?;
+    let value: T = parse(&text, path)?;
+    value.validate().map_err(|e| e.located(path, &text))?;
     Ok(value)
 }
 
@@ -154,6 +305,16 @@ impl Invalid {
     pub fn at(self, origin: &Path) -> ConfigError {
         invalid(origin, self.key, self.reason)
     }
+
+    /// The refusal as a [`ConfigError`] of the file `origin` whose text is `text`, with the
+    /// line of the key ([`line_of_key`]).
+    pub fn located(self, origin: &Path, text: &str) -> ConfigError {
+        let line = line_of_key(text, &self.key);
+        ConfigError {
+            line,
+            ..self.at(origin)
+        }
+    }
 }
 
 /// A configuration that checks its own values beyond their types.
@@ -167,15 +328,15 @@ pub fn load_validated<T>(path: Option<&Path>, name: &str) -> Result<T, ConfigErr
 where
     T: DeserializeOwned + Default + Validate,
 {
-    let (value, origin) = match path {
-        Some(p) => (load::<T>(p)?, p.to_path_buf()),
-        None => (
-            T::default(),
-            PathBuf::from(format!("<built-in defaults of {name}>")),
-        ),
-    };
-    value.validate().map_err(|e| e.at(&origin))?;
-    Ok(value)
+    match path {
+        Some(p) => load_and_validate(p),
+        None => {
+            let value = T::default();
+            let origin = PathBuf::from(format!("<built-in defaults of {name}>"));
+            value.validate().map_err(|e| e.at(&origin))?;
+            Ok(value)
+        }
+    }
 }
 
 #[cfg(test)]
@@ -299,7 +460,7 @@ mod tests {
         let e = load_validated::<Ranged>(Some(&bad), "x").unwrap_err();
         assert_eq!(
             e.to_string(),
-            format!("{}: key 'rate': must be positive", bad.display())
+            format!("{}:1: key 'rate': must be positive", bad.display())
         );
         // The built-in defaults are refused the same way: no value escapes validation.
         let e = load_validated::<Ranged>(None, "x").unwrap_err();
@@ -308,13 +469,90 @@ mod tests {
             "<built-in defaults of x>: key 'rate': must be positive"
         );
         assert_eq!(Invalid::new("f_0", "r").within("switch").key, "switch.f_0");
-        let e = load_or_builtin::<Ranged>(None, "rate = -1.0\n", "r.toml").unwrap_err();
+        let e = load_or_builtin::<Ranged>(None, "\nrate = -1.0\n", "r.toml").unwrap_err();
         assert_eq!(
             e.to_string(),
-            "<built-in r.toml>: key 'rate': must be positive"
+            "<built-in r.toml>:2: key 'rate': must be positive"
         );
         let r = load_or_builtin::<Ranged>(Some(&good), "rate = -1.0\n", "r.toml");
         assert_eq!(r.unwrap(), Ranged { rate: 2.0 });
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("teleimp-config-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_file_over_the_cap_is_refused_unread() {
+        let dir = scratch("cap");
+        // 1 GiB of nothing (sparse): refused by its size, before a byte is read.
+        let big = dir.join("big.toml");
+        std::fs::File::create(&big)
+            .unwrap()
+            .set_len(1 << 30)
+            .unwrap();
+        let e = load::<Outer>(&big).unwrap_err();
+        assert_eq!(
+            (e.file.as_path(), e.line, e.key.as_str()),
+            (big.as_path(), None, "")
+        );
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: the file holds 1073741824 bytes (1.0 GiB): a configuration file may hold \
+                 at most 1048576 bytes (1.0 MiB); refused unread",
+                big.display()
+            )
+        );
+        // One byte over the cap is over; exactly the cap is not.
+        let cap = SizeCap {
+            bytes: 16,
+            what: "a test file",
+        };
+        let f = dir.join("f.toml");
+        std::fs::write(&f, "name = 'abcdefg'\n").unwrap();
+        let e = read_text(&f, SizeCap { bytes: 15, ..cap }).unwrap_err();
+        assert!(
+            e.reason
+                .starts_with("the file holds 17 bytes: a test file may hold at most 15 bytes"),
+            "{e}"
+        );
+        std::fs::write(&f, "name = 'abcdef'\n").unwrap();
+        assert_eq!(read_text(&f, cap).unwrap(), "name = 'abcdef'\n");
+        // A directory is named as one.
+        let e = load::<Outer>(&dir).unwrap_err();
+        assert_eq!(e.reason, "is a directory, not a configuration file", "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_device_or_growing_file_stops_at_the_cap() {
+        // /dev/zero has no size and never ends: reading stops one byte past the cap.
+        let e = read_text(Path::new("/dev/zero"), CONFIG_CAP).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "/dev/zero: more than 1048576 bytes (1.0 MiB) came from it (it grew while read, or \
+             is not a regular file): a configuration file may hold at most that"
+        );
+    }
+
+    #[test]
+    fn keys_are_found_at_their_lines() {
+        let text = "# c\nname = 'a'\n[[item]]\nrate = 1.0\n[[item]]\n\nrate = [1.0,\n 2.0]\n\
+                    [t]\nm = [[1, 2],\n [3, 4]]\n[t.u]\nv = 1\n";
+        assert_eq!(line_of_key(text, "name"), Some(2));
+        assert_eq!(line_of_key(text, "item[0].rate"), Some(4));
+        assert_eq!(line_of_key(text, "item[1].rate"), Some(7));
+        assert_eq!(line_of_key(text, "item[1].rate[1]"), Some(8));
+        assert_eq!(line_of_key(text, "t.m[1][0]"), Some(11));
+        assert_eq!(line_of_key(text, "t.u.v"), Some(13));
+        // Not in the file: the deepest part that is, or nothing.
+        assert_eq!(line_of_key(text, "t.m[7]"), Some(10));
+        assert_eq!(line_of_key(text, "missing"), None);
+        assert_eq!(line_of_key("not toml [", "name"), None);
     }
 }

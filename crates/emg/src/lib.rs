@@ -21,7 +21,10 @@ mod operator_file;
 
 pub use envelope::{Envelope, EnvelopeConfig};
 pub use model::{null_space_projector, Estimate, Estimator, StiffnessModel};
-pub use operator_file::{EstimatorModel, FitReport, OperatorFile, CONSISTENCY_TOL};
+pub use operator_file::{
+    limits as operator_limits, EstimatorModel, FitReport, OperatorFile, CONSISTENCY_TOL,
+    OPERATOR_FILE_CAP,
+};
 
 /// Number of EMG channels.
 pub const N_EMG: usize = 8;

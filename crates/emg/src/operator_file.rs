@@ -4,15 +4,66 @@
 //! Matrices are nested arrays, one inner array per row (row-major): `t_f` 3x8, `n_f` 8x5,
 //! `q` 5x8, `m_sigma` 3x5, `v` 3x3 whose COLUMNS are the principal stiffness axes. The
 //! top-level keys come first, then the `[fit]` table with the residuals of the fit.
-//! Parsing (with file:line messages) is left to the caller's TOML loader
-//! (teleimp_runtime::config); [`OperatorFile::validate`] checks the values and names the
-//! key of the first one it refuses.
+//! [`EstimatorModel::from_file`] reads a file (refused unread above [`OPERATOR_FILE_CAP`]),
+//! parses it with teleimp_config's file:line messages, and [`OperatorFile::validate`]
+//! checks every value against its physical range ([`limits`]) and the matrices' consistency,
+//! naming the key (and line) of the first one it refuses.
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 use serde::{Deserialize, Deserializer, Serialize};
 use teleimp_config::ConfigError;
 
 use crate::{EnvelopeConfig, StiffnessModel, N_EMG};
+
+/// The largest operator file read: 1 MiB. `teleimp calibrate` writes some 4 kB
+/// (configs/operator/sim_operator_1.toml is 3.7 kB: five small matrices, a few numbers and
+/// the list of sessions); anything near the cap is not an operator file, and is refused
+/// unread ([`teleimp_config::read_text`]).
+pub const OPERATOR_FILE_CAP: teleimp_config::SizeCap = teleimp_config::SizeCap {
+    bytes: 1 << 20,
+    what: "an operator file",
+};
+
+/// The physical ranges of an operator file's values: a human operator's arm, as EMG,
+/// force and stiffness, driving a KUKA LWR 4+. Generous (well beyond any real operator's
+/// calibration) but physical, so that a value such as sigma_0 = 1e308 N/m is refused by
+/// name before it reaches the estimator and the robot.
+pub mod limits {
+    /// |t_f| entries, N per unit activation: 10 kN, the bound replay puts on a measured
+    /// force (a human arm pushes with some hundreds of N).
+    pub const T_F_N: f64 = 1e4;
+    /// Translational stiffness, N/m: |sigma_0|, sigma_min and |m_sigma| entries (N/m per
+    /// unit of Q P, whose components stay within a few units): 10 kN/m. A human arm
+    /// reaches some 2-4 kN/m at full co-contraction; the LWR 4+ renders at most 5 kN/m.
+    pub const STIFFNESS_N_PER_M: f64 = 1e4;
+    /// k_rot, Nm/rad: 1 kNm/rad (the LWR 4+ renders at most 300 Nm/rad, a human wrist some
+    /// tens).
+    pub const K_ROT_NM_PER_RAD: f64 = 1e3;
+    /// mvc, the envelope of EMG in volts at the electrode: 10 V, the bound replay puts on
+    /// raw EMG (surface EMG is of the order of millivolts).
+    pub const MVC_V: f64 = 10.0;
+    /// ridge_eps, in units of P P^T (a sum of squared activations over the pushes, 1e4 to
+    /// 1e6 for real sessions): 1e3 at most, beyond which the ridge, not the data, makes T_F.
+    pub const RIDGE_EPS: f64 = 1e3;
+    /// Entries of n_f, q and v, components of unit vectors: 1 (plus the consistency
+    /// tolerance).
+    pub const UNIT: f64 = 1.0 + super::CONSISTENCY_TOL;
+    /// fit residuals: force_rms_n, N (the force bound).
+    pub const FORCE_RMS_N: f64 = T_F_N;
+    /// fit residuals: sigma_rms_n_per_m, N/m (the stiffness bound).
+    pub const SIGMA_RMS_N_PER_M: f64 = STIFFNESS_N_PER_M;
+    /// fit residuals in % of the signal: 1000 % (a fit ten times worse than predicting zero
+    /// is no fit).
+    pub const PERCENT: f64 = 1e3;
+    /// name: at most 128 characters (the file's stem by convention), no control characters.
+    pub const NAME_CHARS: usize = 128;
+    /// fit.sessions: at most 64 entries (calibrate writes 3 file names or one line), each
+    /// at most 4096 characters (a path), no control characters.
+    pub const SESSIONS: usize = 64;
+    pub const SESSION_CHARS: usize = 4096;
+    /// fit.stiffness_trials: at least 6, the fewest the M_sigma, sigma_0 fit takes.
+    pub const MIN_STIFFNESS_TRIALS: u64 = 6;
+}
 
 /// Tolerance of the consistency checks (orthonormality, Q = N_F^T, T_F Q^T = 0): loose
 /// enough for a hand-edited file with a few digits less, tight enough for a wrong one.
@@ -145,6 +196,64 @@ fn finite_list(key: &str, a: &[f64]) -> Result<(), (String, String)> {
     }
 }
 
+/// (key, reason) when |v| exceeds `max` (in `unit`).
+fn within(key: &str, v: f64, max: f64, unit: &str) -> Result<(), (String, String)> {
+    if v.abs() <= max {
+        return Ok(());
+    }
+    let (v, max) = (number(v), number(max));
+    Err((
+        key.to_string(),
+        format!("{v} {unit} is outside the physical range -{max}..={max}"),
+    ))
+}
+
+/// A number for a person: plain where short (`11`, `0.25`), else in exponent form
+/// (`1e308`, not 309 digits).
+fn number(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || (1e-3..1e6).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+fn within_list(key: &str, a: &[f64], max: f64, unit: &str) -> Result<(), (String, String)> {
+    for (i, &v) in a.iter().enumerate() {
+        within(&format!("{key}[{i}]"), v, max, unit)?;
+    }
+    Ok(())
+}
+
+fn within_rows<const R: usize, const C: usize>(
+    key: &str,
+    a: &[[f64; C]; R],
+    max: f64,
+    unit: &str,
+) -> Result<(), (String, String)> {
+    for (r, row) in a.iter().enumerate() {
+        within_list(&format!("{key}[{r}]"), row, max, unit)?;
+    }
+    Ok(())
+}
+
+/// (key, reason) when `text` is longer than `max` characters or holds a control character
+/// (it is printed in messages and start-up lines).
+fn text_ok(key: &str, text: &str, max: usize) -> Result<(), (String, String)> {
+    let n = text.chars().count();
+    if n > max {
+        return Err((key.to_string(), format!("{n} characters: at most {max}")));
+    }
+    if let Some(c) = text.chars().find(|c| c.is_control()) {
+        return Err((
+            key.to_string(),
+            format!("holds the control character {c:?}"),
+        ));
+    }
+    Ok(())
+}
+
 /// The model a stiffness estimator runs with, and what it is (for its start-up line).
 #[derive(Debug, Clone)]
 pub struct EstimatorModel {
@@ -156,16 +265,22 @@ pub struct EstimatorModel {
 impl EstimatorModel {
     /// The calibration of the operator file at `path`, read and checked completely before
     /// anything runs, for EMG at `rate_hz` (the rate it was calibrated at).
+    /// The file is refused unread above [`OPERATOR_FILE_CAP`]; a refused value is named
+    /// with its line.
     pub fn from_file(path: &std::path::Path, rate_hz: f64) -> Result<Self, ConfigError> {
-        let file: OperatorFile = teleimp_config::load(path)?;
+        let text = teleimp_config::read_text(path, OPERATOR_FILE_CAP)?;
+        let file: OperatorFile = teleimp_config::parse(&text, path)?;
+        let refuse = |key: String, reason: String| {
+            teleimp_config::Invalid::new(key, reason).located(path, &text)
+        };
         file.validate()
-            .map_err(|(key, reason)| teleimp_config::invalid(path, key, reason))?;
+            .map_err(|(key, reason)| refuse(key, reason))?;
         if file.rate_hz != rate_hz {
             let reason = format!(
                 "{} Hz, but the EMG comes at {rate_hz} Hz (calibrate at that rate)",
                 file.rate_hz
             );
-            return Err(teleimp_config::invalid(path, "rate_hz", reason));
+            return Err(refuse("rate_hz".into(), reason));
         }
         Ok(Self {
             model: file.model(),
@@ -235,12 +350,14 @@ impl OperatorFile {
         ))
     }
 
-    /// Checks every value; the error is (key, reason) of the first refused one.
+    /// Checks every value, each against its physical range ([`limits`]); the error is
+    /// (key, reason) of the first refused one.
     pub fn validate(&self) -> Result<(), (String, String)> {
         let bad = |key: &str, reason: String| Err((key.to_string(), reason));
         if self.name.trim().is_empty() {
             return bad("name", "must not be empty".into());
         }
+        text_ok("name", &self.name, limits::NAME_CHARS)?;
         for (key, v) in [
             ("rate_hz", self.rate_hz),
             ("ridge_eps", self.ridge_eps),
@@ -258,6 +375,14 @@ impl OperatorFile {
         finite_rows("m_sigma", &self.m_sigma)?;
         finite_list("sigma_0", &self.sigma_0)?;
         finite_rows("v", &self.v)?;
+        use limits::*;
+        within_list("mvc", &self.mvc, MVC_V, "V")?;
+        within_rows("t_f", &self.t_f, T_F_N, "N per unit activation")?;
+        within_rows("n_f", &self.n_f, UNIT, "(a unit vector's component)")?;
+        within_rows("q", &self.q, UNIT, "(a unit vector's component)")?;
+        within_rows("m_sigma", &self.m_sigma, STIFFNESS_N_PER_M, "N/m")?;
+        within_list("sigma_0", &self.sigma_0, STIFFNESS_N_PER_M, "N/m")?;
+        within_rows("v", &self.v, UNIT, "(a unit vector's component)")?;
         if !(self.rate_hz > 900.0 && self.rate_hz <= 100_000.0) {
             return bad(
                 "rate_hz",
@@ -270,15 +395,27 @@ impl OperatorFile {
         if self.ridge_eps < 0.0 {
             return bad("ridge_eps", format!("{} must be >= 0", self.ridge_eps));
         }
+        if self.ridge_eps > RIDGE_EPS {
+            return bad(
+                "ridge_eps",
+                format!(
+                    "{} is above {}: the ridge, not the pushes, would make t_f",
+                    number(self.ridge_eps),
+                    number(RIDGE_EPS)
+                ),
+            );
+        }
         if let Some(i) = self.mvc.iter().position(|&m| m <= 0.0) {
             return Err((format!("mvc[{i}]"), format!("{} must be > 0", self.mvc[i])));
         }
         if self.sigma_min <= 0.0 {
             return bad("sigma_min", format!("{} must be > 0", self.sigma_min));
         }
+        within("sigma_min", self.sigma_min, STIFFNESS_N_PER_M, "N/m")?;
         if self.k_rot <= 0.0 {
             return bad("k_rot", format!("{} must be > 0", self.k_rot));
         }
+        within("k_rot", self.k_rot, K_ROT_NM_PER_RAD, "Nm/rad")?;
         let v: Matrix3<f64> = matrix(&self.v);
         let off = (v.transpose() * v - Matrix3::identity()).amax();
         if off > CONSISTENCY_TOL {
@@ -336,6 +473,56 @@ impl OperatorFile {
             if let Some(v) = v.filter(|v| !(v.is_finite() && *v >= 0.0)) {
                 return bad(key, format!("{v} must be finite and >= 0"));
             }
+        }
+        within("fit.force_rms_n", f.force_rms_n, FORCE_RMS_N, "N")?;
+        within(
+            "fit.sigma_rms_n_per_m",
+            f.sigma_rms_n_per_m,
+            SIGMA_RMS_N_PER_M,
+            "N/m",
+        )?;
+        for (key, v) in [
+            ("fit.force_rms_percent", Some(f.force_rms_percent)),
+            ("fit.sigma_rms_percent", Some(f.sigma_rms_percent)),
+            ("fit.held_out_force_percent", f.held_out_force_percent),
+            ("fit.held_out_sigma_percent", f.held_out_sigma_percent),
+        ] {
+            if let Some(v) = v {
+                within(key, v, PERCENT, "%")?;
+            }
+        }
+        // A condition number (largest over smallest eigenvalue) is at least 1; it has no
+        // upper bound of its own (finite is checked above).
+        if f.ppt_condition < 1.0 {
+            return bad(
+                "fit.ppt_condition",
+                format!("{} must be >= 1 (a condition number)", f.ppt_condition),
+            );
+        }
+        if f.stiffness_trials < MIN_STIFFNESS_TRIALS {
+            return bad(
+                "fit.stiffness_trials",
+                format!(
+                    "{} trials: the fit of m_sigma and sigma_0 takes at least \
+                     {MIN_STIFFNESS_TRIALS}",
+                    f.stiffness_trials
+                ),
+            );
+        }
+        if f.force_samples == 0 {
+            return bad(
+                "fit.force_samples",
+                "0: the fit of t_f takes push samples".into(),
+            );
+        }
+        if f.sessions.len() > SESSIONS {
+            return bad(
+                "fit.sessions",
+                format!("{} entries: at most {SESSIONS}", f.sessions.len()),
+            );
+        }
+        for (i, session) in f.sessions.iter().enumerate() {
+            text_ok(&format!("fit.sessions[{i}]"), session, SESSION_CHARS)?;
         }
         Ok(())
     }
@@ -483,6 +670,97 @@ mod tests {
                 "fit.held_out_force_percent",
                 "finite",
             ),
+            // Finite, but not physical.
+            (
+                Box::new(|f| f.sigma_0[0] = 1e308),
+                "sigma_0[0]",
+                "1e308 N/m is outside the physical range -10000..=10000",
+            ),
+            (
+                Box::new(|f| f.sigma_0[2] = -2e4),
+                "sigma_0[2]",
+                "physical range",
+            ),
+            (Box::new(|f| f.t_f[0][1] = 2e4), "t_f[0][1]", "N per unit"),
+            (
+                Box::new(|f| f.m_sigma[1][1] = -1e6),
+                "m_sigma[1][1]",
+                "-1e6 N/m",
+            ),
+            (
+                Box::new(|f| f.mvc[2] = 11.0),
+                "mvc[2]",
+                "11 V is outside the physical range -10..=10",
+            ),
+            (Box::new(|f| f.n_f[0][0] = 2.0), "n_f[0][0]", "unit vector"),
+            (Box::new(|f| f.q[4][7] = -1.5), "q[4][7]", "unit vector"),
+            (Box::new(|f| f.v[1][1] = 1e3), "v[1][1]", "unit vector"),
+            (
+                Box::new(|f| f.sigma_min = 1e5),
+                "sigma_min",
+                "physical range",
+            ),
+            (Box::new(|f| f.k_rot = 1e4), "k_rot", "10000 Nm/rad"),
+            (
+                Box::new(|f| f.ridge_eps = 1e4),
+                "ridge_eps",
+                "10000 is above 1000",
+            ),
+            (
+                Box::new(|f| f.fit.force_rms_n = 1e5),
+                "fit.force_rms_n",
+                "physical range",
+            ),
+            (
+                Box::new(|f| f.fit.sigma_rms_n_per_m = 1e300),
+                "fit.sigma_rms_n_per_m",
+                "physical range",
+            ),
+            (
+                Box::new(|f| f.fit.sigma_rms_percent = 1e4),
+                "fit.sigma_rms_percent",
+                "10000 %",
+            ),
+            (
+                Box::new(|f| f.fit.held_out_sigma_percent = Some(5e3)),
+                "fit.held_out_sigma_percent",
+                "%",
+            ),
+            (
+                Box::new(|f| f.fit.ppt_condition = 0.5),
+                "fit.ppt_condition",
+                ">= 1",
+            ),
+            (
+                Box::new(|f| f.fit.stiffness_trials = 5),
+                "fit.stiffness_trials",
+                "at least 6",
+            ),
+            (
+                Box::new(|f| f.fit.force_samples = 0),
+                "fit.force_samples",
+                "push samples",
+            ),
+            (
+                Box::new(|f| f.name = "op\u{1b}[2J".into()),
+                "name",
+                "control character",
+            ),
+            (
+                Box::new(|f| f.name = "x".repeat(129)),
+                "name",
+                "129 characters",
+            ),
+            (
+                Box::new(|f| f.fit.sessions = vec!["s".into(); 65]),
+                "fit.sessions",
+                "65 entries",
+            ),
+            (
+                Box::new(|f| f.fit.sessions[1] = "a\nb".into()),
+                "fit.sessions[1]",
+                "control character",
+            ),
         ];
         for (edit, key, reason) in cases {
             let (k, r) = refused(edit);
@@ -515,5 +793,61 @@ mod tests {
                 .contains("expected 3 rows of 3 numbers, found 4"),
             "{e}"
         );
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("teleimp-operator-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn from_file_names_the_line_of_a_refused_value() {
+        let dir = scratch("line");
+        let path = dir.join("op.toml");
+        let mut f = sample();
+        f.sigma_0[1] = 1e308;
+        let text = f.to_toml().unwrap();
+        std::fs::write(&path, &text).unwrap();
+        let line = 1 + text[..text.find("sigma_0 =").unwrap()]
+            .matches('\n')
+            .count();
+        let e = EstimatorModel::from_file(&path, 2000.0).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}:{line}: key 'sigma_0[1]': 1e308 N/m is outside the physical range \
+                 -10000..=10000",
+                path.display()
+            )
+        );
+        // The good file loads; the rate mismatch is named at its line too.
+        std::fs::write(&path, sample().to_toml().unwrap()).unwrap();
+        let m = EstimatorModel::from_file(&path, 2000.0).unwrap();
+        assert_eq!(m.model, sample().model());
+        let e = EstimatorModel::from_file(&path, 1000.0).unwrap_err();
+        assert_eq!((e.key.as_str(), e.line.is_some()), ("rate_hz", true), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_1_gb_sparse_operator_file_is_refused_unread() {
+        let dir = scratch("big");
+        let path = dir.join("huge.toml");
+        std::fs::File::create(&path)
+            .unwrap()
+            .set_len(1 << 30)
+            .unwrap();
+        let e = EstimatorModel::from_file(&path, 2000.0).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: the file holds 1073741824 bytes (1.0 GiB): an operator file may hold at \
+                 most 1048576 bytes (1.0 MiB); refused unread",
+                path.display()
+            )
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

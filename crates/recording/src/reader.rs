@@ -74,6 +74,19 @@ pub struct Reader {
     failed: bool,
 }
 
+/// `path` opened for reading, and its length; a directory is refused by name.
+fn open_file(path: &Path) -> Result<(File, u64), RecordingError> {
+    let file =
+        File::open(path).map_err(|e| RecordingError::new(path, format!("cannot open: {e}")))?;
+    let meta = file
+        .metadata()
+        .map_err(|e| RecordingError::new(path, format!("cannot read: {e}")))?;
+    if meta.is_dir() {
+        return Err(RecordingError::is_a_directory(path, "not an MCAP file"));
+    }
+    Ok((file, meta.len()))
+}
+
 /// Options that make the reader check everything it can and bound what it allocates by
 /// what a file of `len` bytes can hold.
 fn options(len: u64) -> LinearReaderOptions {
@@ -123,12 +136,7 @@ impl Reader {
 
     /// Opens `path`; messages of services outside `selection` are skipped unchecked.
     pub fn open_selected(path: &Path, selection: Selection) -> Result<Self, RecordingError> {
-        let file =
-            File::open(path).map_err(|e| RecordingError::new(path, format!("cannot open: {e}")))?;
-        let len = file
-            .metadata()
-            .map_err(|e| RecordingError::new(path, format!("cannot read: {e}")))?
-            .len();
+        let (file, len) = open_file(path)?;
         Ok(Self {
             path: path.to_path_buf(),
             inner: mcap::io::MessageReader::new_with_options(BufReader::new(file), options(len)),
@@ -247,18 +255,30 @@ pub fn scan(path: &Path, selection: &Selection) -> Result<Scan, RecordingError> 
 }
 
 /// The metadata records of `path` (name and entries), in file order, with the checks of
-/// a full read; for files small enough to hold in memory.
+/// a full read of the data section (streamed: the file is never held whole).
 pub fn metadata(path: &Path) -> Result<Vec<crate::MetadataRecord>, RecordingError> {
-    let bytes =
-        std::fs::read(path).map_err(|e| RecordingError::new(path, format!("cannot read: {e}")))?;
+    use mcap::sans_io::{LinearReadEvent, LinearReader};
+    use std::io::Read;
+    let (mut file, len) = open_file(path)?;
+    let mut reader = LinearReader::new_with_options(options(len));
     let mut out = Vec::new();
-    let reader = mcap::read::LinearReader::new(&bytes)
-        .map_err(|e| RecordingError::mcap(path, "cannot read", &e))?;
-    for record in reader {
-        match record.map_err(|e| RecordingError::mcap(path, "cannot read", &e))? {
-            mcap::records::Record::Metadata(m) => out.push((m.name, m.metadata)),
-            mcap::records::Record::DataEnd(_) => break,
-            _ => {}
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| RecordingError::mcap(path, "cannot read", &e))? {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = file
+                    .read(reader.insert(need))
+                    .map_err(|e| RecordingError::io(path, "cannot read", &e))?;
+                reader.notify_read(n);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                match mcap::parse_record(opcode, data)
+                    .map_err(|e| RecordingError::mcap(path, "cannot read", &e))?
+                {
+                    mcap::records::Record::Metadata(m) => out.push((m.name, m.metadata)),
+                    mcap::records::Record::DataEnd(_) => break,
+                    _ => {}
+                }
+            }
         }
     }
     Ok(out)

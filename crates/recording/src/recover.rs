@@ -5,13 +5,14 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::{BufWriter, Read};
+use std::io::Read;
 use std::path::Path;
 
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::error::{explain, RecordingError};
+use crate::writer::{recorded, Counting};
 
 /// What `recover` kept.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -51,7 +52,10 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport, RecordingE
         ));
     }
     let result = copy_records(input, output);
-    if result.is_err() {
+    // A half-written output goes, if it is a plain file: never a device (/dev/full), a
+    // pipe or what a symbolic link points to.
+    let plain = std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file());
+    if result.is_err() && plain {
         let _ = std::fs::remove_file(output);
     }
     result
@@ -60,10 +64,19 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport, RecordingE
 fn copy_records(input: &Path, output: &Path) -> Result<RecoveryReport, RecordingError> {
     let mut file =
         File::open(input).map_err(|e| RecordingError::new(input, format!("cannot open: {e}")))?;
-    let input_bytes = file
+    let meta = file
         .metadata()
-        .map_err(|e| RecordingError::new(input, format!("cannot read: {e}")))?
-        .len();
+        .map_err(|e| RecordingError::new(input, format!("cannot read: {e}")))?;
+    if meta.is_dir() {
+        return Err(RecordingError::is_a_directory(input, "not an MCAP file"));
+    }
+    if output.is_dir() {
+        return Err(RecordingError::is_a_directory(
+            output,
+            "the output path names the recovered file",
+        ));
+    }
+    let input_bytes = meta.len();
     let limit = usize::try_from(input_bytes)
         .unwrap_or(usize::MAX)
         .max(64 << 20);
@@ -77,8 +90,13 @@ fn copy_records(input: &Path, output: &Path) -> Result<RecoveryReport, Recording
         input_bytes,
         ..Default::default()
     };
-    let mut out: Option<mcap::Writer<BufWriter<File>>> = None;
-    let out_err = |what: &str, e: mcap::McapError| RecordingError::mcap(output, what, &e);
+    let mut out: Option<mcap::Writer<Counting>> = None;
+    // The output sink's last OS error (a full disk is named, not taken for damaged input).
+    let mut errno = None;
+    let out_err = |what: &str, e: mcap::McapError, errno: &Option<std::sync::Arc<_>>| {
+        let seen = errno.as_deref().and_then(recorded);
+        RecordingError::mcap_after(output, what, &e, seen)
+    };
     let mut complete = false;
     let mut topics: HashMap<u16, String> = HashMap::new();
 
@@ -87,7 +105,7 @@ fn copy_records(input: &Path, output: &Path) -> Result<RecoveryReport, Recording
             Ok(LinearReadEvent::ReadRequest(need)) => {
                 let n = file
                     .read(reader.insert(need))
-                    .map_err(|e| RecordingError::new(input, format!("cannot read: {e}")))?;
+                    .map_err(|e| RecordingError::io(input, "cannot read", &e))?;
                 reader.notify_read(n);
                 report.read_bytes += n as u64;
                 continue;
@@ -108,7 +126,9 @@ fn copy_records(input: &Path, output: &Path) -> Result<RecoveryReport, Recording
         if let Record::Header(h) = &record {
             if out.is_none() {
                 let f = File::create(output)
-                    .map_err(|e| RecordingError::new(output, format!("cannot create: {e}")))?;
+                    .map_err(|e| RecordingError::io(output, "cannot create", &e))?;
+                let sink = Counting::new(f);
+                errno = Some(sink.errno());
                 out = Some(
                     mcap::WriteOptions::new()
                         .profile(h.profile.clone())
@@ -118,8 +138,8 @@ fn copy_records(input: &Path, output: &Path) -> Result<RecoveryReport, Recording
                             env!("CARGO_PKG_VERSION")
                         ))
                         .compression_threads(0)
-                        .create(BufWriter::new(f))
-                        .map_err(|e| out_err("cannot start the file", e))?,
+                        .create(sink)
+                        .map_err(|e| out_err("cannot start the file", e, &errno))?,
                 );
             }
             continue;
@@ -183,6 +203,11 @@ fn copy_records(input: &Path, output: &Path) -> Result<RecoveryReport, Recording
             _ => Ok(()),
         };
         if let Err(e) = written {
+            // Writing failed, not the input: the output's error.
+            if matches!(e, mcap::McapError::Io(_)) || errno.as_deref().and_then(recorded).is_some()
+            {
+                return Err(out_err("cannot write a record", e, &errno));
+            }
             report.stopped = Some(format!(
                 "a record does not fit the ones before it: {}",
                 explain(&e)
@@ -211,9 +236,8 @@ fn copy_records(input: &Path, output: &Path) -> Result<RecoveryReport, Recording
         }
     }
     w.finish()
-        .map_err(|e| out_err("cannot finish the file", e))?;
+        .map_err(|e| out_err("cannot finish the file", e, &errno))?;
     let mut sink = w.into_inner();
-    std::io::Write::flush(&mut sink)
-        .map_err(|e| RecordingError::new(output, format!("cannot write: {e}")))?;
+    std::io::Write::flush(&mut sink).map_err(|e| RecordingError::io(output, "cannot write", &e))?;
     Ok(report)
 }

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use ipc_types::schema::StructDesc;
@@ -99,16 +99,50 @@ struct Service {
     metadata: BTreeMap<String, String>,
 }
 
-/// Counts the bytes that reach the file (its length), for rotation by size.
-struct Counting {
+/// Counts the bytes that reach the file (its length), for rotation by size, and keeps the
+/// last OS error of a write: the `mcap` crate hands back some write errors without their
+/// io::Error (those of records it encodes with binrw), and a full disk must still be named.
+pub(crate) struct Counting {
     inner: BufWriter<File>,
     pos: u64,
     len: Arc<AtomicU64>,
+    errno: Arc<AtomicI32>,
+}
+
+impl Counting {
+    pub(crate) fn new(file: File) -> Self {
+        Self {
+            inner: BufWriter::with_capacity(1 << 16, file),
+            pos: 0,
+            len: Arc::new(AtomicU64::new(0)),
+            errno: Arc::new(AtomicI32::new(0)),
+        }
+    }
+
+    /// The last OS error seen (shared: the sink itself is inside the mcap writer).
+    pub(crate) fn errno(&self) -> Arc<AtomicI32> {
+        self.errno.clone()
+    }
+
+    fn seen<T>(&self, r: std::io::Result<T>) -> std::io::Result<T> {
+        if let Err(e) = &r {
+            if let Some(n) = e.raw_os_error() {
+                self.errno.store(n, Ordering::Relaxed);
+            }
+        }
+        r
+    }
+}
+
+/// The OS error a sink recorded, if any.
+pub(crate) fn recorded(errno: &AtomicI32) -> Option<i32> {
+    Some(errno.load(Ordering::Relaxed)).filter(|&n| n != 0)
 }
 
 impl Write for Counting {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
+        let r = self.inner.write(buf);
+        let n = self.seen(r)?;
         self.pos += n as u64;
         if self.pos > self.len.load(Ordering::Relaxed) {
             self.len.store(self.pos, Ordering::Relaxed);
@@ -117,13 +151,15 @@ impl Write for Counting {
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
+        let r = self.inner.flush();
+        self.seen(r)
     }
 }
 
 impl Seek for Counting {
     fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
-        self.pos = self.inner.seek(pos)?;
+        let r = self.inner.seek(pos);
+        self.pos = self.seen(r)?;
         Ok(self.pos)
     }
 }
@@ -132,9 +168,18 @@ struct OpenFile {
     path: PathBuf,
     mcap: mcap::Writer<Counting>,
     len: Arc<AtomicU64>,
+    /// The sink's last OS error.
+    errno: Arc<AtomicI32>,
     /// MCAP channel id of each service, once it has one in this file.
     channels: Vec<Option<u16>>,
     first_log_time: Option<u64>,
+}
+
+impl OpenFile {
+    /// An error of the mcap writer on this file, named by its OS error where it has one.
+    fn failed(&self, context: &str, e: &mcap::McapError) -> RecordingError {
+        RecordingError::mcap_after(&self.path, context, e, recorded(&self.errno))
+    }
 }
 
 /// Writes teleimp samples into one MCAP file, or a rotated series of them.
@@ -167,6 +212,14 @@ impl RecordingWriter {
         if options.rotate_size == Some(0) || options.rotate_ns == Some(0) {
             return Err(RecordingError::new(path, "a rotation limit must be > 0"));
         }
+        // Refused before anything is recorded (with rotation too: the numbered files would
+        // land beside the directory, not in it).
+        if path.is_dir() {
+            return Err(RecordingError::is_a_directory(
+                path,
+                "the recording's path names its file",
+            ));
+        }
         let mut w = Self {
             base: path.to_path_buf(),
             options,
@@ -194,12 +247,11 @@ impl RecordingWriter {
             self.base.clone()
         };
         let file = File::create(&path)
-            .map_err(|e| RecordingError::new(&path, format!("cannot create the file: {e}")))?;
-        let len = Arc::new(AtomicU64::new(0));
-        let sink = Counting {
-            inner: BufWriter::with_capacity(1 << 16, file),
-            pos: 0,
-            len: len.clone(),
+            .map_err(|e| RecordingError::io(&path, "cannot create the file", &e))?;
+        let sink = Counting::new(file);
+        let (len, errno) = (sink.len.clone(), sink.errno());
+        let failed = |what: &str, e: &mcap::McapError| {
+            RecordingError::mcap_after(&path, what, e, recorded(&errno))
         };
         let mut opts = mcap::WriteOptions::new()
             .profile(PROFILE)
@@ -220,16 +272,17 @@ impl RecordingWriter {
         });
         let mut mcap = opts
             .create(sink)
-            .map_err(|e| RecordingError::mcap(&path, "cannot start the file", &e))?;
+            .map_err(|e| failed("cannot start the file", &e))?;
         for m in &self.metadata {
             mcap.write_metadata(m)
-                .map_err(|e| RecordingError::mcap(&path, "cannot write the metadata", &e))?;
+                .map_err(|e| failed("cannot write the metadata", &e))?;
         }
         self.files.push(path.clone());
         self.file = Some(OpenFile {
             path,
             mcap,
             len,
+            errno,
             channels: vec![None; self.services.len()],
             first_log_time: None,
         });
@@ -276,11 +329,11 @@ impl RecordingWriter {
                 SCHEMA_ENCODING,
                 s.schema.as_bytes(),
             )
-            .map_err(|e| RecordingError::mcap(&f.path, "cannot add a schema", &e))?;
+            .map_err(|e| f.failed("cannot add a schema", &e))?;
         let c = f
             .mcap
             .add_channel(schema, &stats.topic, MESSAGE_ENCODING, &s.metadata)
-            .map_err(|e| RecordingError::mcap(&f.path, "cannot add a channel", &e))?;
+            .map_err(|e| f.failed("cannot add a channel", &e))?;
         f.channels[id.0] = Some(c);
         Ok(c)
     }
@@ -336,7 +389,7 @@ impl RecordingWriter {
                 },
                 message,
             )
-            .map_err(|e| RecordingError::mcap(&f.path, "cannot write a message", &e))?;
+            .map_err(|e| f.failed("cannot write a message", &e))?;
         let st = &mut self.stats[id.0];
         st.messages += 1;
         st.first_log_time.get_or_insert(log_time);
@@ -379,9 +432,7 @@ impl RecordingWriter {
     /// `recover` after a crash, sees every message up to here.
     pub fn flush(&mut self, now_ns: u64) -> Result<(), RecordingError> {
         let f = self.file.as_mut().expect("a file is open between calls");
-        f.mcap
-            .flush()
-            .map_err(|e| RecordingError::mcap(&f.path, "cannot flush", &e))?;
+        f.mcap.flush().map_err(|e| f.failed("cannot flush", &e))?;
         self.last_flush_ns = now_ns;
         self.flushes += 1;
         Ok(())
@@ -399,7 +450,7 @@ impl RecordingWriter {
                 name: name.to_string(),
                 metadata,
             })
-            .map_err(|e| RecordingError::mcap(&f.path, "cannot write the metadata", &e))
+            .map_err(|e| f.failed("cannot write the metadata", &e))
     }
 
     fn close_file(&mut self) -> Result<(), RecordingError> {
@@ -408,10 +459,10 @@ impl RecordingWriter {
         };
         f.mcap
             .finish()
-            .map_err(|e| RecordingError::mcap(&f.path, "cannot finish the file", &e))?;
+            .map_err(|e| f.failed("cannot finish the file", &e))?;
         let mut sink = f.mcap.into_inner();
         sink.flush()
-            .map_err(|e| RecordingError::new(&f.path, format!("cannot write: {e}")))?;
+            .map_err(|e| RecordingError::io(&f.path, "cannot write", &e))?;
         self.closed_bytes += f.len.load(Ordering::Relaxed);
         Ok(())
     }

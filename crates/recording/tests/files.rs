@@ -398,3 +398,100 @@ fn a_foreign_or_mismatched_channel_is_refused_with_its_name() {
         .unwrap();
     assert!(e.reason.contains("differs from this build's"), "{e}");
 }
+
+#[test]
+fn a_directory_is_named_as_one_before_anything_is_written() {
+    let dir = Dir::new("isdir");
+    let d = dir.0.join("out");
+    std::fs::create_dir(&d).unwrap();
+    let e = RecordingWriter::create(&d, options(1.0), Vec::new(), 0)
+        .err()
+        .unwrap();
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "{} is a directory (the recording's path names its file)",
+            d.display()
+        )
+    );
+    // With rotation too (the numbered files would land beside it).
+    let rotating = WriterOptions {
+        rotate_size: Some(1 << 20),
+        ..options(1.0)
+    };
+    let e = RecordingWriter::create(&d, rotating, Vec::new(), 0)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string()
+            .starts_with(&format!("{} is a directory", d.display())),
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read_dir(&dir.0).unwrap().count(),
+        1,
+        "nothing written beside it"
+    );
+    // Read, scanned, recovered: named the same way, not "I/O error".
+    let expected = format!("{} is a directory (not an MCAP file)", d.display());
+    assert_eq!(Reader::open(&d).err().unwrap().to_string(), expected);
+    assert_eq!(metadata(&d).unwrap_err().to_string(), expected);
+    assert_eq!(
+        recover(&d, &dir.0.join("r.mcap")).unwrap_err().to_string(),
+        expected
+    );
+    let good = dir.0.join("good.mcap");
+    write_run(&good, options(0.25), 1).finish().unwrap();
+    assert_eq!(
+        recover(&good, &d).unwrap_err().to_string(),
+        format!(
+            "{} is a directory (the output path names the recovered file)",
+            d.display()
+        )
+    );
+}
+
+/// Writes to /dev/full fail with ENOSPC, as on a full disk.
+#[test]
+fn a_full_disk_is_named_as_one() {
+    let full = Path::new("/dev/full");
+    assert!(full.exists(), "this test needs /dev/full (Linux)");
+    let meta = BTreeMap::from([("graph".to_string(), "x".repeat(100_000))]);
+    let e = RecordingWriter::create(full, options(1.0), vec![("teleimp/graph".into(), meta)], 0)
+        .err()
+        .unwrap();
+    assert_eq!(
+        e.to_string(),
+        "disk full (ENOSPC) writing /dev/full (cannot write the metadata)"
+    );
+    // The disk fills while recording: the flush that hands the data to the OS says so.
+    let mut w = RecordingWriter::create(full, options(1.0), Vec::new(), 0).unwrap();
+    let id = w.add_service("sensors/emg", &EmgSample::DESC, BTreeMap::new());
+    let failed = (0..20_000u64)
+        .find_map(|k| {
+            let s = emg(k);
+            let r = w.write_sample(id, k, k, k as u32, bytemuck::bytes_of(&s));
+            r.and_then(|()| w.flush(k).map(|_| ())).err()
+        })
+        .expect("writes to /dev/full fail");
+    assert!(
+        failed
+            .to_string()
+            .starts_with("disk full (ENOSPC) writing /dev/full ("),
+        "{failed}"
+    );
+    // A recovery into a full disk is the output's failure, not damaged input. (Through a
+    // link: were the failed output ever removed, the link would go, not the device.)
+    let dir = Dir::new("full");
+    let good = dir.0.join("good.mcap");
+    write_run(&good, options(0.25), 1).finish().unwrap();
+    let link = dir.0.join("full.mcap");
+    std::os::unix::fs::symlink(full, &link).unwrap();
+    let e = recover(&good, &link).unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with(&format!("disk full (ENOSPC) writing {} (", link.display())),
+        "{e}"
+    );
+    assert!(full.exists() && link.exists());
+}

@@ -27,11 +27,96 @@ pub mod recorded;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
-/// The columns of one stream's CSV files, after `time_s`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The columns of one stream's CSV files, after `time_s`, and the physical range of each.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Layout {
     pub stream: &'static str,
     pub columns: &'static [&'static str],
+    /// The range of each column (as many as `columns`).
+    pub limits: &'static [Limit],
+}
+
+/// The physical range of a column: |value| <= `max_abs`, in `unit`. A value outside is
+/// refused with its file, line, column and value, before it reaches a process.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limit {
+    pub max_abs: f64,
+    pub unit: &'static str,
+}
+
+impl Limit {
+    /// Why `v` is refused, if it is.
+    pub fn refuse(&self, v: f64, written: &str) -> Option<String> {
+        if v.abs() <= self.max_abs {
+            return None;
+        }
+        let unit = if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", self.unit)
+        };
+        Some(format!(
+            "{written}{unit} is outside the physical range -{max}..={max}{unit}",
+            max = self.max_abs
+        ))
+    }
+}
+
+/// The ranges of teleimp's streams: generous (far beyond any real operator, sensor or
+/// robot) but physical, so a value such as a wrist position of 1e308 m is refused.
+pub mod limits {
+    use super::Limit;
+
+    /// time_s: 1e10 s (three centuries: room for Unix times, which are some 1.7e9 s).
+    pub const TIME_S: Limit = Limit {
+        max_abs: 1e10,
+        unit: "s",
+    };
+    /// Positions in the mocap or robot frame: 10 m (a mocap volume is a few metres across,
+    /// the LWR 4+ reaches 1.2 m).
+    pub const POSITION_M: Limit = Limit {
+        max_abs: 10.0,
+        unit: "m",
+    };
+    /// Components of a unit quaternion: 1.1 (mocap::check_row wants the norm within 0.1 of
+    /// 1).
+    pub const QUATERNION: Limit = Limit {
+        max_abs: 1.1,
+        unit: "",
+    };
+    /// The mocap marker mask: 0..=7 (mocap::check_row checks it exactly).
+    pub const MARKER_MASK: Limit = Limit {
+        max_abs: 7.0,
+        unit: "",
+    };
+    /// Forces: 10 kN (a human arm pushes with hundreds of N; the Net F/T sensors of an arm
+    /// like this one saturate at some kN).
+    pub const FORCE_N: Limit = Limit {
+        max_abs: 1e4,
+        unit: "N",
+    };
+    /// Torques: 1 kNm.
+    pub const TORQUE_NM: Limit = Limit {
+        max_abs: 1e3,
+        unit: "Nm",
+    };
+    /// Raw EMG at the electrode: 10 V (surface EMG is of the order of millivolts, an
+    /// amplifier's rails a few volts).
+    pub const EMG_V: Limit = Limit {
+        max_abs: 10.0,
+        unit: "V",
+    };
+    /// Entries of a measured endpoint stiffness: 10 kN/m (a human arm reaches some 2-4 kN/m,
+    /// the LWR 4+ renders at most 5 kN/m).
+    pub const STIFFNESS_N_PER_M: Limit = Limit {
+        max_abs: 1e4,
+        unit: "N/m",
+    };
+    /// A count or an id (a trial number): the range of a u32.
+    pub const COUNT: Limit = Limit {
+        max_abs: u32::MAX as f64,
+        unit: "",
+    };
 }
 
 impl Layout {
@@ -44,20 +129,31 @@ impl Layout {
         }
         h
     }
+
+    /// The first value of `row` outside its column's range: (index in `row`, reason).
+    pub fn refuse(&self, row: &[f64]) -> Option<(usize, String)> {
+        row.iter()
+            .zip(self.limits)
+            .enumerate()
+            .find_map(|(i, (&v, limit))| limit.refuse(v, &v.to_string()).map(|r| (i, r)))
+    }
 }
 
-/// Raw EMG, 8 channels (sensor units, as acquired).
+const E8: Limit = limits::EMG_V;
+
+/// Raw EMG, 8 channels, volts at the electrode (as acquired).
 pub const EMG: Layout = Layout {
     stream: "sensors/emg",
     columns: &[
         "emg1", "emg2", "emg3", "emg4", "emg5", "emg6", "emg7", "emg8",
     ],
+    limits: &[E8, E8, E8, E8, E8, E8, E8, E8],
 };
 
 /// Motion capture, mocap world frame, metres: the wrist position and orientation (unit
 /// quaternion w, x, y, z; normalised on reading), the elbow and shoulder markers, and
 /// `valid`, the bit mask of markers seen (1 wrist, 2 elbow, 4 shoulder; values of a marker
-/// not seen are ignored but must still be numbers).
+/// not seen are ignored but must still be numbers within their ranges).
 pub const MOCAP: Layout = Layout {
     stream: "sensors/mocap",
     columns: &[
@@ -76,12 +172,20 @@ pub const MOCAP: Layout = Layout {
         "shoulder_z",
         "valid",
     ],
+    limits: {
+        use limits::{MARKER_MASK as V, POSITION_M as P, QUATERNION as Q};
+        &[P, P, P, Q, Q, Q, Q, P, P, P, P, P, P, V]
+    },
 };
 
 /// Force/torque, sensor frame, N and N m, bias-free.
 pub const FT: Layout = Layout {
     stream: "sensors/ft",
     columns: &["fx", "fy", "fz", "tx", "ty", "tz"],
+    limits: {
+        use limits::{FORCE_N as F, TORQUE_NM as T};
+        &[F, F, F, T, T, T]
+    },
 };
 
 /// Why a file was refused: where, and the reason.
@@ -152,11 +256,17 @@ pub struct Row<const N: usize> {
     pub line: usize,
 }
 
+/// The longest line a CSV file may have, 64 KiB: a row of the widest layout is some 500
+/// bytes. A file is streamed, never held whole, and a "line" that does not end within this
+/// (a binary file, a 1 GB sparse file of NUL bytes) is refused after that much.
+pub const MAX_LINE_BYTES: u64 = 64 << 10;
+
 /// A streaming reader of a file of one layout, for files too long to hold (offline tools):
 /// the rows in order, each validated as in [`read`] (header, numbers, increasing time), the
 /// first refusal ending the iteration. [`Rows::bytes_read`] is there for progress.
 pub struct Rows<const N: usize, R> {
-    lines: std::io::Lines<R>,
+    reader: R,
+    buf: Vec<u8>,
     file: PathBuf,
     header: String,
     layout: Layout,
@@ -183,8 +293,10 @@ impl<const N: usize, R: BufRead> Rows<N, R> {
     /// Reads from `reader`; `path` names the source in errors.
     pub fn new(reader: R, path: &Path, layout: &Layout) -> Self {
         assert_eq!(layout.columns.len(), N, "layout and N disagree");
+        assert_eq!(layout.limits.len(), N, "a limit for every column");
         Self {
-            lines: reader.lines(),
+            reader,
+            buf: Vec::new(),
             file: path.to_path_buf(),
             header: layout.header(),
             layout: *layout,
@@ -194,6 +306,33 @@ impl<const N: usize, R: BufRead> Rows<N, R> {
             done: false,
             bytes_read: 0,
         }
+    }
+
+    /// The next line without its end (`\n` or `\r\n`), read through a bound of
+    /// [`MAX_LINE_BYTES`]: None at the end of the file, else the line or why it is refused.
+    fn next_line(&mut self) -> Option<Result<String, String>> {
+        use std::io::Read;
+        self.buf.clear();
+        let n = match (&mut self.reader)
+            .take(MAX_LINE_BYTES + 1)
+            .read_until(b'\n', &mut self.buf)
+        {
+            Ok(0) => return None,
+            Ok(n) => n,
+            Err(e) => return Some(Err(format!("cannot read: {e}"))),
+        };
+        self.bytes_read += n as u64;
+        if self.buf.last() == Some(&b'\n') {
+            self.buf.pop();
+            if self.buf.last() == Some(&b'\r') {
+                self.buf.pop();
+            }
+        } else if n as u64 > MAX_LINE_BYTES {
+            return Some(Err(format!(
+                "the line is longer than {MAX_LINE_BYTES} bytes: not a row of a CSV file"
+            )));
+        }
+        Some(String::from_utf8(std::mem::take(&mut self.buf)).map_err(|_| "not UTF-8 text".into()))
     }
 
     /// Bytes of the file consumed so far.
@@ -219,7 +358,7 @@ impl<const N: usize, R: BufRead> Iterator for Rows<N, R> {
             return None;
         }
         loop {
-            let Some(line) = self.lines.next() else {
+            let Some(line) = self.next_line() else {
                 if !self.seen_header {
                     let reason = format!("empty: no header '{}'", self.header);
                     return self.refuse(0, reason);
@@ -231,9 +370,8 @@ impl<const N: usize, R: BufRead> Iterator for Rows<N, R> {
             let line_no = self.line;
             let line = match line {
                 Ok(l) => l,
-                Err(e) => return self.refuse(line_no, format!("cannot read: {e}")),
+                Err(reason) => return self.refuse(line_no, reason),
             };
-            self.bytes_read += line.len() as u64 + 1;
             let text = line.trim();
             if text.is_empty() || text.starts_with('#') {
                 continue;
@@ -285,6 +423,14 @@ fn parse_row<const N: usize>(text: &str, layout: &Layout) -> Result<(f64, [f64; 
         if !v.is_finite() {
             return Err(format!("column {} ({name}): {field} is not finite", i + 1));
         }
+        let limit = if i == 0 {
+            limits::TIME_S
+        } else {
+            layout.limits[i - 1]
+        };
+        if let Some(reason) = limit.refuse(v, field) {
+            return Err(format!("column {} ({name}): {reason}", i + 1));
+        }
         if i == 0 {
             t = v;
         } else {
@@ -303,7 +449,20 @@ pub fn open<T: ipc_types::Sample, const N: usize>(
     row: impl Fn(&T) -> [f64; N],
 ) -> Result<Table<N>, Box<dyn std::error::Error>> {
     if path.extension().is_some_and(|e| e == "mcap") {
-        recorded::table(path, service, row)
+        let table = recorded::table(path, service, row)?;
+        // A recording is checked against the same ranges as a CSV file.
+        for (values, message) in table.rows.iter().zip(&table.lines) {
+            if let Some((i, reason)) = layout.refuse(values) {
+                return Err(format!(
+                    "{} (service {}, message {message}): {}: {reason}",
+                    path.display(),
+                    service.name,
+                    layout.columns[i]
+                )
+                .into());
+            }
+        }
+        Ok(table)
     } else {
         Ok(read(path, layout)?)
     }
@@ -509,6 +668,93 @@ mod tests {
             .unwrap_err()
             .reason
             .contains("at least 2"));
+    }
+
+    #[test]
+    fn values_outside_their_physical_range_are_named() {
+        let ft = "time_s,fx,fy,fz,tx,ty,tz\n0,1,2,3,4,5,6\n0.01,1,2,1e308,4,5,6\n";
+        assert_eq!(
+            table(ft).unwrap_err().to_string(),
+            "ft.csv:3: column 4 (fz): 1e308 N is outside the physical range -10000..=10000 N"
+        );
+        let e = table("time_s,fx,fy,fz,tx,ty,tz\n0,1,2,3,4,5,-1001\n").unwrap_err();
+        assert_eq!(
+            (e.line, e.reason.as_str()),
+            (
+                2,
+                "column 7 (tz): -1001 Nm is outside the physical range -1000..=1000 Nm"
+            )
+        );
+        // At the bound is inside.
+        assert!(table("time_s,fx,fy,fz,tx,ty,tz\n0,1e4,2,3,4,5,1000\n1,1,2,3,4,5,6\n").is_ok());
+        let e = table("time_s,fx,fy,fz,tx,ty,tz\n2e10,1,2,3,4,5,6\n").unwrap_err();
+        assert!(
+            e.reason.starts_with("column 1 (time_s): 2e10 s is outside"),
+            "{e}"
+        );
+
+        let mocap = |row: &str| {
+            let text = format!("{}\n{row}\n", MOCAP.header());
+            parse::<14, _>(text.as_bytes(), Path::new("m.csv"), &MOCAP).unwrap_err()
+        };
+        assert_eq!(
+            mocap("0,1e308,0,0,1,0,0,0,0,0,0,0,0,0,7").to_string(),
+            "m.csv:2: column 2 (wrist_x): 1e308 m is outside the physical range -10..=10 m"
+        );
+        let e = mocap("0,0,0,0,2,0,0,0,0,0,0,0,0,0,7");
+        assert!(
+            e.reason.starts_with("column 5 (wrist_qw): 2 is outside"),
+            "{e}"
+        );
+        let e = mocap("0,0,0,0,1,0,0,0,0,0,-11,0,0,0,7");
+        assert!(e.reason.starts_with("column 11 (elbow_z): -11 m"), "{e}");
+
+        let emg = format!("{}\n0,0.001,0,0,0,0,0,0,11\n", EMG.header());
+        let e = parse::<8, _>(emg.as_bytes(), Path::new("e.csv"), &EMG).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "e.csv:2: column 9 (emg8): 11 V is outside the physical range -10..=10 V"
+        );
+        assert_eq!(
+            FT.refuse(&[0.0, 0.0, 0.0, 0.0, 2e3, 0.0]),
+            Some((
+                4,
+                "2000 Nm is outside the physical range -1000..=1000 Nm".into()
+            ))
+        );
+    }
+
+    #[test]
+    fn a_line_without_end_is_refused_after_the_bound() {
+        // 1 GiB of NUL bytes (sparse): not read whole, refused at line 1 after 64 KiB.
+        let dir = std::env::temp_dir().join(format!("teleimp-replay-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("big.csv");
+        std::fs::File::create(&big)
+            .unwrap()
+            .set_len(1 << 30)
+            .unwrap();
+        let mut rows = Rows::<6, _>::open(&big, &FT).unwrap();
+        let e = rows.next().unwrap().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}:1: the line is longer than 65536 bytes: not a row of a CSV file",
+                big.display()
+            )
+        );
+        assert!(rows.next().is_none());
+        assert!(rows.bytes_read() <= MAX_LINE_BYTES + 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+        // A long comment within the bound is fine; CRLF ends are taken; not UTF-8 is named.
+        let long = format!(
+            "#{}\r\ntime_s,fx,fy,fz,tx,ty,tz\r\n0,1,2,3,4,5,6\r\n1,1,2,3,4,5,6\n",
+            "c".repeat(60_000)
+        );
+        assert_eq!(table(&long).unwrap().lines, [3, 4]);
+        let bad = b"time_s,fx,fy,fz,tx,ty,tz\n0,1,2,3,4,5,\xff\n";
+        let e = parse::<6, _>(&bad[..], Path::new("ft.csv"), &FT).unwrap_err();
+        assert_eq!((e.line, e.reason.as_str()), (2, "not UTF-8 text"));
     }
 
     #[test]

@@ -16,7 +16,8 @@ pub fn check_row(row: &Row) -> Result<(), String> {
     let norm = quaternion(row).norm();
     if (norm - 1.0).abs() > 0.1 {
         return Err(format!(
-            "the wrist quaternion has norm {norm:.3}; a unit quaternion is needed"
+            "the wrist quaternion (wrist_qw..wrist_qz) has norm {norm:.3}; a unit quaternion \
+             is needed"
         ));
     }
     if row[13].fract() != 0.0 || !(0.0..=7.0).contains(&row[13]) {

@@ -26,7 +26,7 @@ mod urdf;
 
 pub use algorithms::*;
 pub use model::{Body, Data, FrameId, Joint, Model, Payload, PayloadConfig};
-pub use urdf::UrdfError;
+pub use urdf::{UrdfError, URDF_CAP};
 
 /// The LWR 4+: 7 revolute joints.
 pub const LWR_DOF: usize = 7;

@@ -50,11 +50,21 @@ fn body(link: &urdf_rs::Link) -> Body {
     .transformed(&pose(&link.inertial.origin))
 }
 
+/// The largest URDF read: 1 MiB. configs/robot/kuka_lwr4plus.urdf is 5 kB; a URDF holds
+/// its links' numbers and names only (meshes are separate files), so even a generated one of
+/// a whole robot with many links and comments stays well below it, and anything larger is
+/// refused unread ([`teleimp_config::read_text`]).
+pub const URDF_CAP: teleimp_config::SizeCap = teleimp_config::SizeCap {
+    bytes: 1 << 20,
+    what: "a URDF",
+};
+
 impl<const N: usize> Model<N> {
-    /// Loads the chain from the root link to `tip` (default: the chain's only leaf).
+    /// Loads the chain from the root link to `tip` (default: the chain's only leaf). A file
+    /// larger than [`URDF_CAP`] is refused unread.
     pub fn from_urdf_file(path: &std::path::Path, tip: Option<&str>) -> Result<Self, UrdfError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| UrdfError::Parse(format!("{}: {e}", path.display())))?;
+        let text = teleimp_config::read_text(path, URDF_CAP)
+            .map_err(|e| UrdfError::Parse(e.to_string()))?;
         Self::from_urdf_str(&text, tip).map_err(|e| match e {
             UrdfError::Parse(s) => UrdfError::Parse(format!("{}: {s}", path.display())),
             UrdfError::Unsupported(s) => UrdfError::Unsupported(format!("{}: {s}", path.display())),

@@ -100,3 +100,25 @@ fn refusals_say_why() {
     let e = Model::<1>::from_urdf_file(std::path::Path::new("/no/such.urdf"), None).unwrap_err();
     assert!(e.to_string().contains("/no/such.urdf"), "{e}");
 }
+
+#[test]
+fn a_urdf_over_the_cap_is_refused_unread() {
+    let dir = std::env::temp_dir().join(format!("teleimp-urdf-cap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let big = dir.join("big.urdf");
+    std::fs::File::create(&big)
+        .unwrap()
+        .set_len(1 << 30)
+        .unwrap();
+    let e = Model::<7>::from_urdf_file(&big, None).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "cannot read the URDF: {}: the file holds 1073741824 bytes (1.0 GiB): a URDF may \
+             hold at most 1048576 bytes (1.0 MiB); refused unread",
+            big.display()
+        )
+    );
+    assert_eq!(teleimp_robot_model::URDF_CAP.bytes, 1 << 20);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -14,6 +14,14 @@ pub const DEFAULT_GRAPH_NAME: &str = "<embedded configs/graphs/sim.toml>";
 /// Environment variable that tells every process of a graph which graph file it belongs
 /// to (an absolute path, or [`DEFAULT_GRAPH_NAME`]); the recorder stores that file.
 pub const GRAPH_ENV: &str = "TELEIMP_GRAPH";
+/// The largest graph file read: 1 MiB. The shipped graphs are at most 3.4 kB
+/// (configs/graphs/sim.toml, nine processes); a graph of a hundred processes with long
+/// argument lists stays far below it, and anything larger is refused unread
+/// ([`config::read_text`]).
+pub const GRAPH_CAP: config::SizeCap = config::SizeCap {
+    bytes: 1 << 20,
+    what: "a graph file",
+};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -145,7 +153,7 @@ pub struct Graph {
 pub fn load(path: Option<&Path>) -> Result<Graph, ConfigError> {
     let (file, origin, dir) = match path {
         Some(p) => {
-            let file: GraphFile = config::load(p)?;
+            let file: GraphFile = config::load_capped(p, GRAPH_CAP)?;
             let dir = p
                 .parent()
                 .filter(|d| !d.as_os_str().is_empty())
@@ -348,6 +356,27 @@ mod tests {
         let origin = PathBuf::from("g.toml");
         let file: GraphFile = config::parse(text, &origin)?;
         check(file, origin, PathBuf::from("."))
+    }
+
+    #[test]
+    fn a_graph_file_over_the_cap_is_refused_unread() {
+        let dir = std::env::temp_dir().join(format!("teleimp-graph-cap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("big.toml");
+        std::fs::File::create(&big)
+            .unwrap()
+            .set_len(GRAPH_CAP.bytes + 1)
+            .unwrap();
+        let e = load(Some(&big)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: the file holds 1048577 bytes (1.0 MiB): a graph file may hold at most \
+                 1048576 bytes (1.0 MiB); refused unread",
+                big.display()
+            )
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

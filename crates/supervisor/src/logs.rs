@@ -33,17 +33,44 @@ pub fn note(log: &Path, line: &str) {
     }
 }
 
+/// How much of the end of a log the supervisor reads for its messages: a log grows for as
+/// long as its process runs, and what a message quotes is in its last lines.
+pub const TAIL_BYTES: u64 = 64 << 10;
+
+/// The last [`TAIL_BYTES`] of a log as text (a line cut at the start is dropped; bytes
+/// that are not UTF-8 are replaced), empty if it cannot be read.
+fn end_of(path: &Path) -> String {
+    use std::io::{Read, Seek, SeekFrom};
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return String::new();
+    };
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let start = len.saturating_sub(TAIL_BYTES);
+    if f.seek(SeekFrom::Start(start)).is_err() {
+        return String::new();
+    }
+    let mut bytes = Vec::new();
+    if f.take(TAIL_BYTES).read_to_end(&mut bytes).is_err() {
+        return String::new();
+    }
+    let text = String::from_utf8_lossy(&bytes);
+    match (start > 0, text.find('\n')) {
+        (true, Some(i)) => text[i + 1..].to_string(),
+        _ => text.into_owned(),
+    }
+}
+
 /// Last lines of a log, for error messages.
 pub fn tail(path: &Path, lines: usize) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let text = end_of(path);
     let all: Vec<&str> = text.lines().collect();
     all[all.len().saturating_sub(lines)..].join("\n    ")
 }
 
 /// The last line of a log that reports an error (the processes' own error lines and the
-/// supervisor's notes of failures), if any.
+/// supervisor's notes of failures), if any, among its last [`TAIL_BYTES`].
 pub fn last_error_line(path: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(path).ok()?;
+    let text = end_of(path);
     const WORDS: [&str; 7] = [
         "error", "panick", "cannot", "fail", "refused", "invalid", "stalled",
     ];
@@ -54,4 +81,30 @@ pub fn last_error_line(path: &Path) -> Option<String> {
             WORDS.iter().any(|w| l.contains(w))
         })
         .map(str::to_string)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_end_of_a_long_log_is_read() {
+        let dir = std::env::temp_dir().join(format!("teleimp-logs-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("p.log");
+        // A 1 GiB log (sparse: NUL bytes) ending in a few lines.
+        let f = std::fs::File::create(&log).unwrap();
+        f.set_len(1 << 30).unwrap();
+        drop(f);
+        let mut f = OpenOptions::new().append(true).open(&log).unwrap();
+        writeln!(f, "\nstarted\nerror: cannot bind\nbye").unwrap();
+        assert_eq!(tail(&log, 2), "error: cannot bind\n    bye");
+        assert_eq!(last_error_line(&log).as_deref(), Some("error: cannot bind"));
+        // A short log is read whole.
+        std::fs::write(&log, "a\nfailed: x\nb\n").unwrap();
+        assert_eq!(tail(&log, 5), "a\n    failed: x\n    b");
+        assert_eq!(last_error_line(&log).as_deref(), Some("failed: x"));
+        assert_eq!(tail(&dir.join("none.log"), 3), "");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
