@@ -219,16 +219,22 @@ fn the_recorder_in_the_graph_keeps_every_sample_the_publishers_sent() {
         rate(&s, "sensors/ft"),
         rate(&s, "robot/state"),
     );
+    let robot_sent = rate(&s, "trace/robot");
     println!(
         "rates by sample stamps: emg {emg:.1} Hz, mocap {mocap:.1} Hz, ft {ft:.1} Hz, \
      robot/state {robot:.1} Hz"
     );
     // The acquisitions stamp their samples on their own period grid; robot/state is
-    // stamped on receipt of robot-sim's datagrams (about 1 kHz on a busy machine).
+    // stamped on receipt of robot-sim's datagrams, so it comes at the rate robot-sim
+    // sends (trace/robot, one per cycle): 1 kHz, less when the VM stalls robot-sim's
+    // clock (800 Hz seen on a machine with 200 wake-ups later than 1 ms in 10 s).
     assert!((emg - 2000.0).abs() < 2.0, "{emg}");
     assert!((mocap - 200.0).abs() < 1.0, "{mocap}");
     assert!((ft - 200.0).abs() < 5.0, "{ft}");
-    assert!((robot - 1000.0).abs() < 250.0, "{robot}");
+    assert!(
+        robot_sent > 250.0 && (robot - robot_sent).abs() < 0.02 * robot_sent,
+        "robot/state {robot} Hz, robot-sim sent {robot_sent} Hz"
+    );
 
     let meta = teleimp_recording::metadata(&file).unwrap();
     let names: Vec<_> = meta.iter().map(|(n, _)| n.as_str()).collect();
@@ -610,5 +616,29 @@ fn rotated_recordings_split_the_stream_without_loss() {
     assert!(
         seqs.windows(2).all(|w| w[1] == w[0] + 1),
         "a hole or a repeat between rotated files"
+    );
+}
+
+#[test]
+fn a_directory_or_a_full_disk_as_the_output_is_named() {
+    let prefix = unique_prefix("out");
+    let tmp = TempDir::new(&prefix);
+    // A directory: refused before anything is recorded (no graph needed).
+    let out = teleimp(&prefix, &["record", "--out", tmp.0.to_str().unwrap()]);
+    refused(&out, &tmp.0, &format!("{} is a directory", tmp.0.display()));
+    let file = tmp.0.join("some.mcap");
+    std::fs::create_dir(&file).unwrap();
+    let out = teleimp(&prefix, &["replay", file.to_str().unwrap()]);
+    refused(
+        &out,
+        &file,
+        &format!("{} is a directory (not an MCAP file)", file.display()),
+    );
+    // Writes to /dev/full fail with ENOSPC, as on a full disk.
+    let out = teleimp(&prefix, &["record", "--out", "/dev/full", "--seconds", "1"]);
+    refused(
+        &out,
+        Path::new("/dev/full"),
+        "disk full (ENOSPC) writing /dev/full",
     );
 }
