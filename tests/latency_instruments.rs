@@ -157,26 +157,14 @@ fn without_the_right_to_real_time_the_graph_runs_and_says_so_once_per_process() 
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/graphs/sim.toml"),
     )
     .unwrap();
+    let robot_port = free_udp_port();
     let text = default
-        .replace(
-            r#"args = ["--control-mode", "joint-impedance"]"#,
-            &format!(
-                r#"args = ["--control-mode", "joint-impedance", "--bind", "127.0.0.1:{port}"]"#
-            ),
-        )
-        .replace(
-            "name = \"robot-sim\"\n",
-            &format!(
-                "name = \"robot-sim\"\nargs = [\"--remote\", \"127.0.0.1:{port}\", \
-                 \"--netft-port\", \"{netft_port}\"]\n"
-            ),
-        )
-        .replace("127.0.0.1:49152", &format!("127.0.0.1:{netft_port}"));
-    assert_eq!(
-        text.matches(&format!("127.0.0.1:{port}")).count(),
-        2,
-        "{text}"
-    );
+        .replace("fri = 49938 ", &format!("fri = {port} "))
+        .replace("robot = 49939 ", &format!("robot = {robot_port} "))
+        .replace("netft = 49152 ", &format!("netft = {netft_port} "));
+    for p in [port, robot_port, netft_port] {
+        assert_eq!(text.matches(&format!(" = {p} ")).count(), 1, "{text}");
+    }
     let graph = tmp.0.join("default.toml");
     std::fs::write(&graph, text).unwrap();
     // Root without CAP_SYS_NICE (and RLIMIT_RTPRIO 0) is a plain user for SCHED_FIFO.
