@@ -390,3 +390,113 @@ fn an_old_instance_stalled_at_the_handover_keeps_the_stream_in_order() {
     g.down();
     assert_graph_gone(&prefix, &[pid, old.pid]);
 }
+
+/// The pid of a stiffness-estimator of the graph `prefix` other than `running`, once one
+/// runs (within 10 s).
+fn candidate_pid(prefix: &str, running: u64) -> Option<u64> {
+    let estimator = std::fs::canonicalize(ESTIMATOR).unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(10) {
+        let found = graph_pids(prefix).into_iter().find(|&pid| {
+            pid != running
+                && std::fs::read_link(format!("/proc/{pid}/exe")).is_ok_and(|e| e == estimator)
+        });
+        if found.is_some() {
+            return found;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    None
+}
+
+#[test]
+fn a_running_instance_that_dies_mid_swap_hands_over_to_the_warm_candidate() {
+    let mut g = swap_graph("swap-die");
+    let prefix = g.prefix.clone();
+    let old = g
+        .obs()
+        .wait_for("stiffness-estimator", Duration::from_secs(10), |h| {
+            h.counters_as::<EstimatorCounters>().estimates > 200
+        });
+    let stop = Arc::new(AtomicBool::new(false));
+    let recorder = record(prefix.clone(), stop.clone());
+    std::thread::sleep(Duration::from_millis(300));
+    let swap = {
+        let prefix = prefix.clone();
+        std::thread::spawn(move || teleimp(&prefix, &["swap", "stiffness-estimator"]))
+    };
+    // The running instance stops as soon as the candidate exists (before it has published a
+    // standby estimate, so the warm-up cannot be done), and is killed once the candidate has
+    // had 400 ms to warm up: it dies in the middle of the swap.
+    let candidate = candidate_pid(&prefix, old.pid).expect("no candidate started");
+    signal(old.pid, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(400));
+    // (Unless the supervisor's stall check has killed it already.)
+    // SAFETY: a signal to a process of the test's own graph.
+    unsafe { libc::kill(old.pid as i32, libc::SIGKILL) };
+    let out = swap.join().unwrap();
+    let timeline = String::from_utf8_lossy(&out.stdout).to_string();
+    println!("{timeline}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "the swap failed although its candidate was warm"
+    );
+    for said in [
+        "ended during the warm-up",
+        "takeover: instance 2",
+        "no cold restart of instance 1",
+        "first estimate of instance 2 on the main stream",
+        "swap done: stiffness-estimator is instance 2",
+    ] {
+        assert!(timeline.contains(said), "'{said}' not in the timeline");
+    }
+    assert!(!timeline.contains("keeps running"), "it did not");
+    // Longer than any restart backoff: the candidate is the estimator, and no cold restart
+    // of instance 1 came (it would be instance 3).
+    std::thread::sleep(Duration::from_millis(1500));
+    let now = g.obs().fresh("stiffness-estimator");
+    assert_eq!((now.pid, now.instance), (candidate, 2));
+    let estimators: Vec<u64> = graph_pids(&prefix)
+        .into_iter()
+        .filter(|&p| {
+            std::fs::read_link(format!("/proc/{p}/exe"))
+                .is_ok_and(|e| e.ends_with("stiffness-estimator"))
+        })
+        .collect();
+    assert_eq!(estimators, [candidate], "one estimator runs");
+    let status = String::from_utf8_lossy(&teleimp(&prefix, &["status"]).stdout).to_string();
+    println!("{status}");
+    stop.store(true, Ordering::Relaxed);
+    let seen = recorder.join().unwrap();
+
+    // One stream in order: instance 1 up to where it died, then instance 2 from the
+    // takeover; never a repeat or a step back.
+    let switch = seen
+        .windows(2)
+        .position(|w| w[0].instance != w[1].instance)
+        .expect("instance 2 never published on the main stream");
+    for w in seen.windows(2) {
+        assert!(w[1].seq > w[0].seq, "seq {} then {}", w[0].seq, w[1].seq);
+    }
+    let (a, b) = (&seen[switch], &seen[switch + 1]);
+    assert_eq!((a.instance, b.instance), (1, 2));
+    assert!(seen[switch + 1..].iter().all(|s| s.instance == 2));
+    let after = seen.len() - switch - 1;
+    println!(
+        "instance 1's last estimate seq {}, instance 2's first seq {} ({} seqs not published, \
+         {:.1} ms apart); {after} estimates of instance 2 after it",
+        a.seq,
+        b.seq,
+        b.seq - a.seq - 1,
+        b.stamp_ns.saturating_sub(a.stamp_ns) as f64 * 1e-6
+    );
+    assert!(after > 300, "instance 2 published only {after} estimates");
+    let robot = g.obs().fresh("robot-sim");
+    assert_eq!(
+        robot.counters_as::<ipc_types::RobotSimCounters>().fri_state,
+        ipc_types::fri_state::COMMAND,
+        "the robot left command mode"
+    );
+    g.down();
+    assert_graph_gone(&prefix, &[candidate, old.pid]);
+}

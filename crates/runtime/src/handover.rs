@@ -39,10 +39,13 @@ impl Window {
     }
 
     /// True if moving to `next` comes too late for an instance that has already computed
-    /// up to seq `last`: a new start that has passed, or a new end already exceeded.
+    /// up to seq `last`: a new start that has passed, or a new end already exceeded. A
+    /// start of 0 is never late: it is no handover's start but "from now on, whatever came
+    /// before" (the old side of a handover whose own window began at an earlier swap's
+    /// boundary; a candidate that takes over from an instance that ended).
     pub fn too_late(&self, next: &Window, last: Option<u64>) -> bool {
         last.is_some_and(|last| {
-            (next.from != self.from && next.from <= last)
+            (next.from != self.from && next.from != 0 && next.from <= last)
                 || (next.until != self.until && next.until < last)
         })
     }
@@ -779,6 +782,13 @@ mod tests {
         // Nothing computed yet: never too late; an unchanged window: never too late.
         assert!(!Window::ALL.too_late(&old, None));
         assert!(!old.too_late(&old, Some(1_000)));
+        // The second swap: the instance that took over at 100 is told to end at 300 while
+        // at 250 (in time), or at 301 (late for its end, not for its start of 0).
+        let (old2, _) = Window::handover(300);
+        assert!(!new.too_late(&old2, Some(250)));
+        assert!(new.too_late(&old2, Some(301)));
+        // A candidate taking every seq from now on (its running instance ended) is in time.
+        assert!(!Window::NONE.too_late(&Window::ALL, Some(5_000)));
     }
 
     #[test]

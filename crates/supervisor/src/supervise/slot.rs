@@ -96,6 +96,10 @@ impl Slot {
     pub fn log(&self) -> &Path {
         &self.log
     }
+    /// How the slot's last process ended ("exit 1", "killed by signal 9"), empty before.
+    pub fn last_exit(&self) -> &str {
+        &self.last_exit
+    }
     /// The supervisor's own account of the last failure (the log may say more).
     pub fn last_error(&self) -> &str {
         &self.last_error

@@ -206,6 +206,33 @@ impl Running {
     }
 }
 
+/// What becomes of a live candidate whose running instance ended before the handover was
+/// done: it was started to replace that instance, and it is warm (it computes every
+/// sample), so it takes over the main stream at once, unless what it computed so far
+/// disagrees with what the running instance published: then it is stopped, and the
+/// slot's restart policy decides, as without a swap.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Orphaned {
+    TakeOver,
+    Stop { why: String },
+}
+
+/// [`Orphaned`] from the candidate's agreement so far (no difference measured yet, or the
+/// newest within the tolerance: it takes over).
+pub fn orphaned(agreement: &Agreement) -> Orphaned {
+    if agreement.last.is_nan() || agreement.last <= agreement.tolerance {
+        Orphaned::TakeOver
+    } else {
+        Orphaned::Stop {
+            why: format!(
+                "its newest sample differed from the running one by {:.2e}, beyond the \
+                 tolerance {:.1e}",
+                agreement.last, agreement.tolerance
+            ),
+        }
+    }
+}
+
 /// Where a warm-up stands after one round.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum WarmUp {
@@ -215,8 +242,7 @@ pub enum WarmUp {
     Ready,
     /// The candidate ended: the swap fails.
     CandidateEnded,
-    /// The running instance ended: there is nothing to agree with, the swap fails (the
-    /// slot's own restart policy takes over).
+    /// The running instance ended: there is nothing to agree with ([`orphaned`] decides).
     RunningEnded,
 }
 
@@ -391,6 +417,29 @@ mod tests {
         // Agreement with an instance that ended does not count.
         assert_eq!(warm_up(false, Gone, true), WarmUp::RunningEnded);
         assert_eq!(warm_up(false, Restarted, true), WarmUp::RunningEnded);
+    }
+
+    #[test]
+    fn a_warm_candidate_takes_over_from_an_instance_that_ended() {
+        let mut a = Agreement::new(1e-3, WARM_MATCHES);
+        // Nothing compared yet (the running instance ended first): it takes over.
+        assert_eq!(orphaned(&a), Orphaned::TakeOver);
+        a.add(1e-5);
+        a.add(5e-4);
+        assert_eq!(orphaned(&a), Orphaned::TakeOver);
+        // The newest sample disagreed: stopped, with the figures.
+        a.add(2e-2);
+        match orphaned(&a) {
+            Orphaned::Stop { why } => assert_eq!(
+                why,
+                "its newest sample differed from the running one by 2.00e-2, beyond the \
+                 tolerance 1.0e-3"
+            ),
+            other => panic!("{other:?}"),
+        }
+        // Agreeing again counts: only the newest difference decides.
+        a.add(0.0);
+        assert_eq!(orphaned(&a), Orphaned::TakeOver);
     }
 
     #[test]

@@ -12,7 +12,9 @@
 //! 4. the candidate is promoted into the slot, and the old instance is stopped.
 //!
 //! A candidate that exits, stays silent or does not agree is stopped and the old instance
-//! keeps publishing. Every step is timed and reported.
+//! keeps publishing. When the old instance ends before the handover is done, the candidate,
+//! already warm, takes over the main stream at once instead of a cold restart of the old one
+//! ([`decide::orphaned`]). Every step is timed and reported as it happened.
 //!
 //! The steps are the same for every process; what is the process's own (its streams, how
 //! two samples compare, the command that moves the window) is a [`HotSwapStream`], chosen
@@ -37,7 +39,7 @@ pub mod decide;
 mod estimator;
 mod stream;
 
-use decide::{Agreement, Handover, Matcher, Running, WarmUp, WARM_MATCHES};
+use decide::{Agreement, Handover, Matcher, Orphaned, Running, WarmUp, WARM_MATCHES};
 use stream::{HotSwapStream, SwapSample, Taps};
 
 /// Running samples kept for matching (two seconds at 1 kHz).
@@ -249,7 +251,7 @@ fn swap_with<S: HotSwapStream>(
     let ws = sup.context().waitset()?;
     let _guards = ports.attach(&ws)?;
     tl.t0 = Instant::now();
-    let mut candidate = sup.spawn_candidate(plan.slot, plan.binary.clone(), plan.args.clone())?;
+    let candidate = sup.spawn_candidate(plan.slot, plan.binary.clone(), plan.args.clone())?;
     let (pid, instance) = (candidate.pid(), candidate.instance());
     tl.at(&format!(
         "standby start: {name} instance {instance}, pid {pid} ({} {}); running: instance \
@@ -265,16 +267,27 @@ fn swap_with<S: HotSwapStream>(
         plan,
         tl: &mut *tl,
         streams: &mut streams,
-        candidate: &mut candidate,
+        candidate,
+        agreement: Agreement::new(plan.tolerance, WARM_MATCHES),
     };
-    let outcome = attempt.warm_up(sup).and_then(|()| attempt.hand_over(sup));
-    if let Err(e) = outcome {
-        let how = sup.retire(&format!("{name} (candidate)"), candidate.into_child());
-        tl.at(&format!(
-            "candidate stopped ({how}); instance {old_instance} (pid {old_pid}) keeps running"
-        ));
-        return Err(e);
+    let outcome = attempt.warm_up(sup).and_then(|step| match step {
+        Step::Ready => attempt.hand_over(sup),
+        ended => Ok(ended),
+    });
+    match outcome {
+        Ok(Step::Ready) => {}
+        Ok(Step::RunningEnded { during }) => return attempt.take_over(sup, during),
+        Err(e) => {
+            let Attempt { candidate, tl, .. } = attempt;
+            let how = sup.retire(&format!("{name} (candidate)"), candidate.into_child());
+            tl.at(&format!(
+                "candidate stopped ({how}); {}",
+                what_runs(sup, plan)
+            ));
+            return Err(e);
+        }
     }
+    let Attempt { candidate, .. } = attempt;
 
     // The candidate is the process of the slot now; what the slot held is stopped.
     let running = Running::of(sup.slot(plan.slot).pid(), old_pid);
@@ -305,6 +318,37 @@ fn swap_with<S: HotSwapStream>(
     Ok(())
 }
 
+/// What the slot runs now that a swap has stopped its candidate, for the timeline: the
+/// instance the swap began with, or what became of it.
+fn what_runs(sup: &Sup, plan: &Plan) -> String {
+    let slot = sup.slot(plan.slot);
+    let (old, old_pid) = (plan.old_instance, plan.old_pid);
+    match Running::of(slot.pid(), old_pid) {
+        Running::Same => format!("instance {old} (pid {old_pid}) keeps running"),
+        Running::Gone => format!(
+            "instance {old} (pid {old_pid}) had ended ({}); the slot's restart policy decides \
+             (health {})",
+            slot.last_exit(),
+            ipc_types::control::health::name(slot.health())
+        ),
+        Running::Restarted => format!(
+            "instance {old} (pid {old_pid}) had ended ({}); its restart, instance {} (pid {}), \
+             runs",
+            slot.last_exit(),
+            slot.instance(),
+            slot.pid()
+        ),
+    }
+}
+
+/// How a candidate's attempt came out when nothing failed.
+enum Step {
+    /// Warmed up, or handed over.
+    Ready,
+    /// The running instance ended `during` the warm-up or the handover.
+    RunningEnded { during: &'static str },
+}
+
 /// One candidate's way from standby to taking over, with what it needs on the way.
 struct Attempt<'a, S: HotSwapStream> {
     stream: &'a S,
@@ -313,14 +357,15 @@ struct Attempt<'a, S: HotSwapStream> {
     plan: &'a Plan,
     tl: &'a mut Timeline,
     streams: &'a mut Streams<S>,
-    candidate: &'a mut Candidate,
+    candidate: Candidate,
+    agreement: Agreement,
 }
 
 impl<S: HotSwapStream> Attempt<'_, S> {
     /// Waits until the candidate agrees with the running instance.
-    fn warm_up(&mut self, sup: &mut Sup) -> Result<(), Error> {
+    fn warm_up(&mut self, sup: &mut Sup) -> Result<Step, Error> {
         let (pid, instance) = (self.candidate.pid(), self.candidate.instance());
-        let mut agreement = Agreement::new(self.plan.tolerance, WARM_MATCHES);
+        let agreement = &mut self.agreement;
         let (mut heard, mut matched) = (false, false);
         let mut verdict = WarmUp::Wait;
         let mut exit = String::new();
@@ -368,9 +413,7 @@ impl<S: HotSwapStream> Attempt<'_, S> {
                 )
                 .into())
             }
-            WarmUp::RunningEnded => {
-                return Err("the running instance ended during the swap".into());
-            }
+            WarmUp::RunningEnded => return Ok(Step::RunningEnded { during: "warm-up" }),
             WarmUp::Ready | WarmUp::Wait => {}
         }
         if let Some(why) = sup.stop_reason() {
@@ -397,12 +440,12 @@ impl<S: HotSwapStream> Attempt<'_, S> {
             self.plan.tolerance,
             agreement.worst_in_run
         ));
-        Ok(())
+        Ok(Step::Ready)
     }
 
     /// Moves the main stream from the old instance to the new one at a boundary ahead of
     /// both.
-    fn hand_over(&mut self, sup: &mut Sup) -> Result<(), Error> {
+    fn hand_over(&mut self, sup: &mut Sup) -> Result<Step, Error> {
         let (old, new) = (self.plan.old_instance, self.candidate.instance());
         self.streams.drain(new)?;
         let boundary = decide::boundary(
@@ -417,14 +460,20 @@ impl<S: HotSwapStream> Attempt<'_, S> {
             boundary + 1
         ));
         let mut exit = None;
-        let passed = sup.wait_for(self.ports, self.ws, HANDOVER_TIMEOUT, |_| {
+        let mut old_ended = false;
+        let passed = sup.wait_for(self.ports, self.ws, HANDOVER_TIMEOUT, |sup| {
             if let Some(status) = self.candidate.try_wait()? {
                 exit = Some(describe(&status));
                 return Ok(true);
             }
             self.streams.drain(new)?;
-            Ok(self.streams.seen.newest_running() > boundary)
+            old_ended =
+                Running::of(sup.slot(self.plan.slot).pid(), self.plan.old_pid) != Running::Same;
+            Ok(old_ended || self.streams.seen.newest_running() > boundary)
         })?;
+        if old_ended && exit.is_none() && self.streams.seen.newest_running() <= boundary {
+            return Ok(Step::RunningEnded { during: "handover" });
+        }
         let taken = self.streams.seen.running_after(boundary).copied();
         let first_after = taken.map(|t| (t.header().seq, t.instance()));
         let failed = match decide::handover(exit.is_some(), passed, first_after, new) {
@@ -475,6 +524,97 @@ impl<S: HotSwapStream> Attempt<'_, S> {
             ),
         };
         self.tl.at(&format!("handover done: {detail}"));
+        Ok(Step::Ready)
+    }
+
+    /// The running instance ended `during` the warm-up or the handover: the candidate takes
+    /// the main stream over at once (every seq from now), becomes the slot's process, and a
+    /// restart of the old instance (pending, or already started) is cancelled; unless the
+    /// candidate disagreed ([`decide::orphaned`]): then it is stopped and the slot's restart
+    /// policy decides, as without a swap.
+    fn take_over(self, sup: &mut Sup, during: &'static str) -> Result<(), Error> {
+        let Attempt {
+            stream,
+            ports,
+            ws,
+            plan,
+            tl,
+            streams,
+            candidate,
+            agreement,
+        } = self;
+        let (name, old, old_pid) = (&plan.name, plan.old_instance, plan.old_pid);
+        let (new, pid) = (candidate.instance(), candidate.pid());
+        streams.drain(new)?;
+        let last_old = streams.seen.newest_running();
+        let exit = sup.slot(plan.slot).last_exit().to_string();
+        tl.at(&format!(
+            "instance {old} (pid {old_pid}) ended during the {during} ({exit}); its last {} on \
+             the main stream: seq {last_old}",
+            S::SAMPLE
+        ));
+        let verdict = match sup.stop_reason() {
+            Some(stopping) => Orphaned::Stop {
+                why: format!("the graph is stopping ({stopping})"),
+            },
+            None => decide::orphaned(&agreement),
+        };
+        if let Orphaned::Stop { why } = verdict {
+            let how = sup.retire(&format!("{name} (candidate)"), candidate.into_child());
+            tl.at(&format!(
+                "candidate stopped ({how}), not promoted: {why}; {}",
+                what_runs(sup, plan)
+            ));
+            return Err(format!("instance {old} ended during the {during}: {why}").into());
+        }
+        stream.send_window(new, Window::ALL)?;
+        let restart = match sup.promote(plan.slot, candidate) {
+            Some(restarted) => format!(
+                "the restart of instance {old} already running (pid {}) {}",
+                restarted.id(),
+                sup.retire(&format!("{name} (restart of instance {old})"), restarted)
+            ),
+            None => format!("no cold restart of instance {old}"),
+        };
+        tl.at(&format!(
+            "takeover: instance {new} (pid {pid}), warm ({} of {WARM_MATCHES} {}s agreed so \
+             far), publishes every seq on the main stream now; {restart}",
+            agreement.in_a_row,
+            S::SAMPLE
+        ));
+        let first = sup.wait_for(ports, ws, HANDOVER_TIMEOUT, |_| {
+            streams.drain(new)?;
+            Ok(streams
+                .seen
+                .running_after(last_old)
+                .is_some_and(|s| s.instance() == new))
+        })?;
+        match streams.seen.running_after(last_old).copied() {
+            Some(s) if first => tl.at(&format!(
+                "first {} of instance {new} on the main stream: seq {} ({} seqs after instance \
+                 {old}'s last not published)",
+                S::SAMPLE,
+                s.header().seq,
+                s.header().seq - last_old - 1
+            )),
+            _ => tl.at(&format!(
+                "no {} of instance {new} on the main stream within {} s: the slot's stall \
+                 check watches it from here",
+                S::SAMPLE,
+                HANDOVER_TIMEOUT.as_secs()
+            )),
+        }
+        logs::note(
+            &plan.log,
+            &format!(
+                "swap: instance {old} (pid {old_pid}) ended during the {during}; instance {new} \
+                 (pid {pid}) took over"
+            ),
+        );
+        tl.at(&format!(
+            "swap done: {name} is instance {new} (pid {pid}), taken over from instance {old} \
+             that had ended"
+        ));
         Ok(())
     }
 }
