@@ -88,8 +88,12 @@ up "$P-4"
 n1=$(pids "$P-4" | wc -w)
 "$T" up --prefix "$P-4" >"$W/second.log" 2>&1 &
 second=$!
-sleep 4
-n2=$(pids "$P-4" | wc -w)
+n2=0
+for _ in $(seq 80); do
+    n=$(pids "$P-4" | wc -w)
+    [ "$n" -gt "$n2" ] && n2=$n
+    sleep 0.05
+done
 if kill -0 $second 2>/dev/null; then
     echo "  the second 'teleimp up' still runs after 4 s"
     kill -INT $second 2>/dev/null
@@ -99,7 +103,7 @@ else
     wait $second
     echo "  the second 'teleimp up' exited $?: $(grep -m1 -i "already\|cannot\|error" "$W/second.log")"
 fi
-echo "  processes of the prefix: $n1 before, $n2 with the second up"
+echo "  processes of the prefix: $n1 before, at most $n2 while the second up ran (4 s)"
 down "$P-4"
 
 echo
@@ -158,5 +162,6 @@ for pid in $(pids "$P-8"); do kill -9 "$pid" 2>/dev/null; done
 sleep 0.5
 echo "  /dev/shm after the kill: $(ls /dev/shm | grep -c "$P-8") files ($(ls -l /dev/shm | grep "$P-8" | grep -c -- '-rw-rw-rw-') world-writable)"
 up "$P-8"
+echo "  the next 'teleimp up': $(grep -m1 -i "leftover\|dead node" "$W/$P-8.up.log" || echo "(says nothing of leftovers)")"
 down "$P-8"
 echo "  /dev/shm after the next up and down: $(ls /dev/shm | grep -c "$P-8") files"
