@@ -3,7 +3,7 @@
 //! loopback) and the stiffness estimator run at their rates under the supervisor, and
 //! `teleimp status` shows their rates and gap counts.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

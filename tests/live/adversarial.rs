@@ -3,7 +3,7 @@
 //! requests are counted and change nothing the robot sees; random datagrams at every UDP
 //! port crash nothing; two default graphs run side by side under two prefixes.
 
-mod common;
+use crate::common;
 
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};

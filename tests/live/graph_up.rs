@@ -2,7 +2,7 @@
 //! loopback UDP: the FRI loop runs at 1 kHz in command mode, status and latency report on
 //! it, and `teleimp down` leaves no process and no iceoryx2 file behind.
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -3,7 +3,7 @@
 //! exponential backoff, at most 2 in a row), then robot-sim is stopped and the FRI bridge,
 //! which holds the robot, last. The supervisor reports the stop as a failure.
 
-mod common;
+use crate::common;
 
 use std::fmt::Write;
 use std::time::Duration;

@@ -7,7 +7,7 @@
 //! instance stalled at the handover (SIGSTOP) does not break the stream's order: the new
 //! instance holds its first estimates back until the old one's last is out.
 
-mod common;
+use crate::common;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

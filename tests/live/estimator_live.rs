@@ -1,7 +1,7 @@
 //! emg-acquisition and stiffness-estimator as real processes: EMG at 2 kHz, every sample
 //! processed in order, estimates at 1 kHz carrying the EMG sample's origin_ns.
 
-mod common;
+use crate::common;
 
 use std::collections::HashSet;
 use std::time::{Duration, Instant};

@@ -2,7 +2,7 @@
 //! simulated operator; the same numbers as the in-process pipeline; bad rows refused with
 //! their line number.
 
-mod common;
+use crate::common;
 
 use common::{run_teleimp, TempDir};
 use nalgebra::SVector;

@@ -1,7 +1,7 @@
 //! robot-sim runs each of KUKA's control modes over FRI from fri-bridge, and refuses a mode
 //! change asked for in command mode (tested with a scripted FRI remote of the test's own).
 
-mod common;
+use crate::common;
 
 use std::net::UdpSocket;
 use std::process::{Command as Process, Stdio};

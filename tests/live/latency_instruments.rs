@@ -3,7 +3,7 @@
 //! `teleimp status`; a stalled robot-sim shows as its own overruns, not as the remote's
 //! late answers. Latency figures are printed, never asserted.
 
-mod common;
+use crate::common;
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

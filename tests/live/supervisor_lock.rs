@@ -3,7 +3,7 @@
 //! supervisor, two started at once leave one running, and what a `teleimp up` killed with
 //! SIGKILL leaves is removed by the next `up` or by `teleimp down --force`.
 
-mod common;
+use crate::common;
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -4,7 +4,7 @@
 //! datagrams refused and counted on both sides while both keep running; the stream asked
 //! for again after robot-sim restarts, and stopped when ft-acquisition ends.
 
-mod common;
+use crate::common;
 
 use std::net::UdpSocket;
 use std::process::{Command as Process, Stdio};

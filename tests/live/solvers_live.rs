@@ -2,7 +2,7 @@
 //! this tick's targets, the joint stiffness K_c = k_cms K_s sent to the robot, and the
 //! minimum-effort cost falling while the robot holds its flange.
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -5,7 +5,7 @@
 //! `teleimp status`, `logs` and `restart` show and act on it; `teleimp down` stops
 //! everything in order and leaves no process and no iceoryx2 file.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

@@ -1,6 +1,6 @@
 //! `teleimp experiment`: deterministic, and its figures keep the controllers' promises.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

@@ -3,7 +3,7 @@
 //! file that `--recover` makes whole again; replayed EMG gives a fresh estimator the
 //! original run's estimates; damaged files are refused with reasons.
 
-mod common;
+use crate::common;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

@@ -1,6 +1,6 @@
 //! A bad graph file is refused before anything starts, with the file and the key named.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

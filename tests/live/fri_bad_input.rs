@@ -1,7 +1,7 @@
 //! Garbage sent to the bridge's FRI port (wrong size, wrong datagramId, NaN fields, random
 //! bytes) is counted and ignored while the 1 kHz loop with robot-sim goes on.
 
-mod common;
+use crate::common;
 
 use std::net::UdpSocket;
 use std::time::Duration;

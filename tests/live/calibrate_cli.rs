@@ -3,7 +3,7 @@
 //! is what configs/operator/sim_operator_1.toml holds; the CSV sessions it writes give the
 //! same model; bad rows and bad arguments are refused with their reason.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

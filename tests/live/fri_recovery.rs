@@ -1,7 +1,7 @@
 //! kill -9 of fri-bridge under a running robot-sim: the robot counts the missing answers
 //! and falls back to monitor mode; a restarted fri-bridge brings it back to command mode.
 
-mod common;
+use crate::common;
 
 use std::process::{Command, Stdio};
 use std::time::Duration;

@@ -1,7 +1,7 @@
 //! `teleimp model`: the numbers it prints are Pinocchio's (tests/fixtures/lwr4plus_pinocchio.json)
 //! and the library's, and bad input is refused with the offending value named.
 
-mod common;
+use crate::common;
 
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
@@ -12,7 +12,7 @@ use teleimp_robot_model::{
 
 use common::{run_teleimp, unique_prefix, TempDir};
 
-const FIXTURE: &str = include_str!("fixtures/lwr4plus_pinocchio.json");
+const FIXTURE: &str = include_str!("../fixtures/lwr4plus_pinocchio.json");
 const TOL: f64 = 1e-9;
 
 #[derive(Deserialize)]

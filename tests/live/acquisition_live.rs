@@ -3,7 +3,7 @@
 //! refused with the line and the reason before anything starts; the simulated arm streams
 //! 200 Hz frames with dropouts; the F/T replay and simulated hand force likewise.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::{Command, Stdio};
