@@ -59,18 +59,25 @@ status_of "$P-1" fri-bridge | grep -o "foreign [0-9]*" | sed 's/^/  fri-bridge c
 down "$P-1"
 
 echo
-echo "== 2. robot-sim starved by junk? 10 bursts of 100 datagrams from 127.0.0.2 at its FRI port"
+echo "== 2. robot-sim starved by junk? 10 bursts of 100, then 10 000 back to back, from 127.0.0.2 at its FRI port"
 up "$P-2"
 rs=$(pids "$P-2" | tr ' ' '\n' | while read -r pid; do
     [ -n "$pid" ] && [ "$(cat /proc/"$pid"/comm 2>/dev/null)" = robot-sim ] && echo "$pid"
 done | head -1)
 port=$(ss -ulpnH | grep "pid=$rs," | awk '{print $4}' | sed 's/.*://' | grep -v '^49152$' | head -1)
 echo "  robot-sim pid $rs, its FRI socket's port $port"
-before=$(status_of "$P-2" robot-sim | grep -o "drops to monitor [0-9]*")
+robot_view() {
+    local line
+    line=$(status_of "$P-2" robot-sim)
+    echo "$(echo "$line" | grep -o "late [0-9]*"), $(echo "$line" | grep -o "missing [0-9]*"), $(echo "$line" | grep -o "drops to monitor [0-9]*"), $(echo "$line" | grep -o "fri state [0-9]*") (2 = command)$(echo "$line" | grep -o ", fri foreign [0-9]*")"
+}
+echo "  before: $(robot_view)"
 for _ in $(seq 10); do python3 "$UDP" junk "$port" 127.0.0.2 100 >/dev/null; sleep 0.1; done
 sleep 0.5
-after=$(status_of "$P-2" robot-sim)
-echo "  before: $before; after: $(echo "$after" | grep -o "drops to monitor [0-9]*"), $(echo "$after" | grep -o "fri state [0-9]*") (2 = command)$(echo "$after" | grep -o ", fri foreign [0-9]*")"
+echo "  after the bursts: $(robot_view)"
+python3 "$UDP" junk "$port" 127.0.0.2 10000 >/dev/null
+sleep 0.5
+echo "  after 10 000 more: $(robot_view)"
 down "$P-2"
 
 echo
@@ -161,6 +168,9 @@ kill -9 "$(pgrep -f "teleimp up --prefix $P-8" | head -1)"
 for pid in $(pids "$P-8"); do kill -9 "$pid" 2>/dev/null; done
 sleep 0.5
 echo "  /dev/shm after the kill: $(ls /dev/shm | grep -c "$P-8") files ($(ls -l /dev/shm | grep "$P-8" | grep -c -- '-rw-rw-rw-') world-writable)"
+"$T" --prefix "$P-8" down --force >"$W/force.log" 2>&1 || "$T" --prefix "$P-8" down >"$W/force.log" 2>&1
+echo "  'teleimp down --force' (or plain 'down' where there is none): $(head -c 160 "$W/force.log" | tr '\n' ' ')"
+echo "  /dev/shm after it: $(ls /dev/shm | grep -c "$P-8") files"
 up "$P-8"
 echo "  the next 'teleimp up': $(grep -m1 -i "leftover\|dead node" "$W/$P-8.up.log" || echo "(says nothing of leftovers)")"
 down "$P-8"
