@@ -148,15 +148,11 @@ pub struct Released {
 }
 
 impl Released {
-    /// True when there was nothing to clean: no dead node, no segment, nobody alive.
-    pub fn nothing_left(&self) -> bool {
-        *self
-            == Released {
-                dead_removed: 0,
-                dead_failed: 0,
-                alive: 0,
-                segment_removed: false,
-            }
+    /// True when a dead run left something: a dead node, or the management segment with no
+    /// node alive. A node that is alive (a recorder, `teleimp status` polling the graph) is
+    /// not a leftover.
+    pub fn found_leftovers(&self) -> bool {
+        self.dead_removed > 0 || self.dead_failed > 0 || self.segment_removed
     }
 }
 
@@ -730,4 +726,41 @@ pub fn try_run_waitset(
         }
     })?;
     error.map_or(Ok(()), Err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Released;
+
+    #[test]
+    fn a_live_node_alone_is_not_a_leftover() {
+        let nothing = Released {
+            dead_removed: 0,
+            dead_failed: 0,
+            alive: 0,
+            segment_removed: false,
+        };
+        assert!(!nothing.found_leftovers());
+        assert!(!Released {
+            alive: 1,
+            ..nothing
+        }
+        .found_leftovers());
+        assert!(Released {
+            dead_removed: 2,
+            alive: 1,
+            ..nothing
+        }
+        .found_leftovers());
+        assert!(Released {
+            dead_failed: 1,
+            ..nothing
+        }
+        .found_leftovers());
+        assert!(Released {
+            segment_removed: true,
+            ..nothing
+        }
+        .found_leftovers());
+    }
 }

@@ -62,7 +62,7 @@ fn clean_leftovers(graph: &Graph, prefix: &str) -> Result<(), Error> {
             })
             .collect();
         if clashing.is_empty() {
-            if !report.nothing_left() {
+            if report.found_leftovers() {
                 println!("teleimp up: leftovers of an earlier run of '{prefix}': {report}");
             }
             return Ok(());
