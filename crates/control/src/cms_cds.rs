@@ -196,7 +196,7 @@ pub struct CmsCdsStep {
 /// K_h_dot' = vect(K_h_dot) - J_qc J# K_p e_p (eq. 13-14);
 /// J_y = [J_qc n, J_k], ydot = J_y^+ (K_h_dot' + K_ps e_s) (eq. 15),
 /// weighted and column-scaled (CHOICE), then the safeguards: k_cms bounds, a cap on
-/// lambda_dot, and CDS frozen near singularities (CMS alone then).
+/// lambda_dot that scales the whole ydot, and CDS frozen near singularities (CMS alone then).
 /// None if J K_s^-1 J^T is singular (the arm is stretched): hold still.
 #[allow(clippy::too_many_arguments)]
 pub fn cms_cds_step(
@@ -244,10 +244,11 @@ pub fn cms_cds_step(
         let b = (k_h_dot_prime + e_s * p.k_ps).component_mul(s);
         let ata = a.transpose() * a + nalgebra::Matrix2::identity() * 1e-12;
         let z: Vector2<f64> = ata.try_inverse()? * (a.transpose() * b);
-        (
-            z[0].clamp(-p.lambda_dot_max, p.lambda_dot_max),
-            z[1] * p.k_nominal,
-        )
+        // The cap on |lambda_dot| scales the whole ydot, keeping its direction: clipping
+        // lambda_dot alone leaves k_dot sized for the unclipped lambda_dot, and the error
+        // rises before it falls.
+        let scale = (p.lambda_dot_max / z[0].abs()).min(1.0);
+        (z[0] * scale, z[1] * p.k_nominal * scale)
     };
     let qdot = motion + state.n * lambda_dot;
     let stiffness_error = stiffness_error_norm(k_h, &realised_stiffness(&w, state.k_cms), s);

@@ -263,3 +263,50 @@ fn safeguards_engage_near_singularities() {
     let vmax = model.velocity_limits() * me.speed_fraction;
     assert!((0..7).all(|i| s.qdot[i].abs() <= vmax[i] + 1e-12));
 }
+
+/// The cap on lambda_dot scales the whole ydot = (lambda_dot, k_dot) of eq. 15, so the step
+/// keeps the Gauss-Newton direction, which never raises the stiffness error (J_y J_y^+ is a
+/// projector). Clipping lambda_dot alone left k_dot sized for the unclipped lambda_dot: from
+/// the CMS-only optimum the error first rose by a few per cent.
+#[test]
+fn a_capped_null_space_speed_never_raises_the_stiffness_error() {
+    let model = lwr4plus();
+    let mut d = LwrData::default();
+    let p = CmsCdsParams::default();
+    let q0 = V7::from(Q_A);
+    let x_d = frame_pose(&model, &fk(&model, &q0), model.tip);
+    let mut state = CmsCdsState::engage(&model, &mut d, &q0, &k_h(), &p).unwrap();
+    let mut q = q0;
+    let (mut capped, mut worst_rise) = (0, 0.0f64);
+    let mut previous: Option<f64> = None;
+    for _ in 0..1000 {
+        let s = cms_cds_step(
+            &model,
+            &mut d,
+            &mut state,
+            &q,
+            &x_d,
+            &k_h(),
+            &Matrix6::zeros(),
+            &p,
+            0.001,
+        )
+        .unwrap();
+        assert!(!s.frozen);
+        capped += (s.lambda_dot.abs() >= p.lambda_dot_max * (1.0 - 1e-12)) as usize;
+        if let Some(e) = previous {
+            worst_rise = worst_rise.max((s.stiffness_error - e) / e);
+        }
+        previous = Some(s.stiffness_error);
+        q = s.q;
+    }
+    println!("capped steps {capped} of 1000, worst rise of the error in one step {worst_rise:.2e}");
+    assert!(
+        capped > 0,
+        "the cap was never reached: the test shows nothing"
+    );
+    assert!(
+        worst_rise < 1e-9,
+        "the error rose by {worst_rise:.2e} in one step"
+    );
+}
