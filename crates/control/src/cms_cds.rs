@@ -11,6 +11,7 @@ use teleimp_robot_model::{
     LwrData, LwrModel,
 };
 
+use crate::limits::null_space_share;
 use crate::stiffness::{stiffness_error_norm, vect, Vect};
 use crate::{M6, M7, V7};
 
@@ -196,7 +197,8 @@ pub struct CmsCdsStep {
 /// K_h_dot' = vect(K_h_dot) - J_qc J# K_p e_p (eq. 13-14);
 /// J_y = [J_qc n, J_k], ydot = J_y^+ (K_h_dot' + K_ps e_s) (eq. 15),
 /// weighted and column-scaled (CHOICE), then the safeguards: k_cms bounds, a cap on
-/// lambda_dot that scales the whole ydot, and CDS frozen near singularities (CMS alone then).
+/// lambda_dot that scales the whole ydot (and so does a joint limit, [`crate::limits`]), and
+/// CDS frozen near singularities (CMS alone then).
 /// None if J K_s^-1 J^T is singular (the arm is stretched): hold still.
 #[allow(clippy::too_many_arguments)]
 pub fn cms_cds_step(
@@ -250,6 +252,16 @@ pub fn cms_cds_step(
         let scale = (p.lambda_dot_max / z[0].abs()).min(1.0);
         (z[0] * scale, z[1] * p.k_nominal * scale)
     };
+    // Near a joint limit the self-motion is shortened, ydot scaled whole as by the cap.
+    let share = null_space_share(
+        q,
+        &motion,
+        &(state.n * lambda_dot),
+        &model.lower_limits(),
+        &model.upper_limits(),
+        dt,
+    );
+    let (lambda_dot, k_dot) = (lambda_dot * share, k_dot * share);
     let qdot = motion + state.n * lambda_dot;
     let stiffness_error = stiffness_error_norm(k_h, &realised_stiffness(&w, state.k_cms), s);
     state.k_cms = (state.k_cms + k_dot * dt).clamp(p.k_min, p.k_max);

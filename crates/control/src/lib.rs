@@ -7,6 +7,7 @@
 //! - [`baseline`]: the original Tele-Impedance Cartesian stiffness law;
 //! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18);
 //! - [`reference`]: the operator's wrist pose mapped to the desired flange pose;
+//! - [`limits`]: the share of a null-space step that keeps every joint inside its limits;
 //! - [`solver_config`]: the solvers' configuration files, validated.
 //!
 //! Variables are named after the paper (k_cms, K_s, J_y, xi); each equation is cited where
@@ -15,6 +16,7 @@
 
 pub mod baseline;
 pub mod cms_cds;
+pub mod limits;
 pub mod min_effort;
 pub mod reference;
 pub mod solver_config;

@@ -7,6 +7,7 @@ use teleimp_robot_model::{
     Jacobian, LwrData, LwrModel,
 };
 
+use crate::limits::null_space_share;
 use crate::{M7, V7};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,7 +86,8 @@ pub fn motion_inverse(
 
 /// One step of eq. 5, FIX (the printed "+ grad" climbs the cost):
 /// qdot_e = J^+ (xdot_d + K_p e_p) - alpha (I - J^+ J) grad C_g,
-/// capped uniformly to the joint speed limit, then q_e = q + qdot_e dt.
+/// its null-space part shortened near a joint limit ([`crate::limits`]), capped uniformly to
+/// the joint speed limit, then q_e = q + qdot_e dt.
 #[allow(clippy::too_many_arguments)]
 pub fn min_effort_step(
     model: &LwrModel,
@@ -104,7 +106,17 @@ pub fn min_effort_step(
     let gradient = effort_gradient(&h, &tau_g, &p.w);
     let e_p = pose_error(x_d, &frame_pose(model, data, model.tip));
     let (j_pinv, null, damped) = motion_inverse(&j, p.sigma_min, p.dls_lambda);
-    let mut qdot = j_pinv * (xdot_d + e_p * p.k_p) - null * gradient * p.alpha;
+    let motion = j_pinv * (xdot_d + e_p * p.k_p);
+    let null_step = -(null * gradient * p.alpha);
+    let share = null_space_share(
+        q,
+        &motion,
+        &null_step,
+        &model.lower_limits(),
+        &model.upper_limits(),
+        dt,
+    );
+    let mut qdot = motion + null_step * share;
     let vmax = model.velocity_limits() * p.speed_fraction;
     let over = (0..7).map(|i| qdot[i].abs() / vmax[i]).fold(0.0, f64::max);
     if over > 1.0 {

@@ -310,3 +310,70 @@ fn a_capped_null_space_speed_never_raises_the_stiffness_error() {
         "the error rose by {worst_rise:.2e} in one step"
     );
 }
+
+/// Starts whose unconstrained descent of C_g ran a joint past its limit (by up to 0.78
+/// rad, joints 3, 5 and 6): with the null-space share of `limits` every joint stays inside
+/// its limits, the self-motion stops at the margin, and the flange stays on its pose.
+#[test]
+fn both_solvers_keep_every_joint_inside_its_limits() {
+    let model = lwr4plus();
+    let (lo, hi) = (model.lower_limits(), model.upper_limits());
+    let p = MinEffortParams::for_model(&model);
+    let pc = CmsCdsParams::default();
+    let start = |k: usize| {
+        let t = k as f64 * 0.7;
+        V7::from_fn(|i, _| 0.85 * hi[i] * ((i as f64 + 1.3) * t).sin())
+    };
+    let inside = |q: &V7| (0..7).all(|i| q[i] > lo[i] && q[i] < hi[i]);
+    let mut at_margin = 0;
+    for k in [9, 13, 17, 19, 32, 36] {
+        let mut d = LwrData::default();
+        let mut q = start(k);
+        let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
+        let mut drift = 0.0f64;
+        for _ in 0..20000 {
+            let s = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001);
+            q = s.q;
+            drift = drift.max(s.pose_error.fixed_rows::<3>(0).norm());
+            assert!(
+                inside(&q),
+                "min-effort from start {k} left the limits at {q:?}"
+            );
+        }
+        let nearest = (0..7)
+            .map(|i| (hi[i] - q[i]).min(q[i] - lo[i]))
+            .fold(f64::INFINITY, f64::min);
+        at_margin += (nearest < 1.5 * teleimp_control::limits::LIMIT_MARGIN) as usize;
+        assert!(drift < 1e-3, "start {k}: the flange drifted {drift} m");
+        // CMS-CDS from where min-effort stopped, next to the limit.
+        let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
+        let Some(mut state) = CmsCdsState::engage(&model, &mut d, &q, &k_h(), &pc) else {
+            continue;
+        };
+        for _ in 0..5000 {
+            let Some(s) = cms_cds_step(
+                &model,
+                &mut d,
+                &mut state,
+                &q,
+                &x_d,
+                &k_h(),
+                &Matrix6::zeros(),
+                &pc,
+                0.001,
+            ) else {
+                break;
+            };
+            q = s.q;
+            assert!(
+                inside(&q),
+                "CMS-CDS from start {k} left the limits at {q:?}"
+            );
+        }
+    }
+    // Without the share these starts leave the limits; with it most end at the margin.
+    assert!(
+        at_margin >= 3,
+        "only {at_margin} of 6 runs reached a limit's margin"
+    );
+}
