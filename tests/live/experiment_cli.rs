@@ -39,6 +39,25 @@ fn min_effort_and_cms_cds_figures() {
     assert_eq!(&only, me);
 }
 
+/// With eq. 15's norm as printed (unweighted), CMS-CDS takes the self-motion far enough to
+/// reach a joint limit's margin; it reduces the error by over 10 % against CMS only and
+/// posture C stays inside every joint limit.
+#[test]
+fn cms_cds_with_the_printed_norm_stays_inside_the_joint_limits() {
+    let r = run(&["cms-cds", "--norm", "printed"]);
+    println!("{r}");
+    assert_eq!(r["norm"], "printed");
+    let f = |k: &str| r[k].as_f64().unwrap();
+    assert!(f("reduction_percent") > 10.0, "{}", f("reduction_percent"));
+    let model = teleimp_robot_model::lwr4plus();
+    let c: Vec<f64> = serde_json::from_value(r["posture_c"].clone()).unwrap();
+    for (i, q) in c.iter().enumerate() {
+        let j = &model.joints[i];
+        assert!(*q > j.lower && *q < j.upper, "joint {}: {q}", i + 1);
+    }
+    assert!(f("flange_drift_m") < 1e-4 && f("flange_drift_rad") < 1e-3);
+}
+
 #[test]
 fn bad_arguments_are_refused() {
     for args in [
@@ -57,4 +76,15 @@ fn bad_arguments_are_refused() {
             "{args:?}"
         );
     }
+    // An unknown norm is refused by the argument parser, naming the value and the choices.
+    let out = Command::new(TELEIMP)
+        .args(["experiment", "cms-cds", "--norm", "euclid"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("'euclid'") && err.contains("weighted") && err.contains("printed"),
+        "{err}"
+    );
 }

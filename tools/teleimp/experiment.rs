@@ -9,7 +9,7 @@
 //! roll 0.3, pitch -0.4, yaw 0.7 rad; rotational block 20 I Nm/rad (the paper's); no
 //! coupling.
 
-use clap::{Args, Subcommand};
+use clap::{Args, Subcommand, ValueEnum};
 use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use serde::Serialize;
 use teleimp_control::cms_cds::{
@@ -48,9 +48,21 @@ pub struct Common {
     /// Gradient gain alpha of the minimum-effort controller.
     #[arg(long, default_value_t = 100.0)]
     alpha: f64,
+    /// The stiffness error norm CMS-CDS descends and reports: `weighted` (vect() blocks
+    /// weighted 1/1000 m/N, 1/100, 1/20 rad/Nm, the shipped solver's CHOICE) or `printed`
+    /// (eq. 15's plain norm of vect(K_h - K_real), as the paper prints it).
+    #[arg(long, value_enum, default_value_t = Norm::Weighted)]
+    norm: Norm,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Norm {
+    Weighted,
+    Printed,
 }
 
 fn fk(model: &LwrModel, data: &mut LwrData, q: &V7) {
@@ -123,6 +135,7 @@ struct CmsCdsReport {
     flange_drift_m: f64,
     flange_drift_rad: f64,
     frozen_steps: usize,
+    norm: Norm,
 }
 
 fn run_min_effort(model: &LwrModel, c: &Common) -> Result<MinEffortReport, String> {
@@ -168,7 +181,10 @@ fn run_cms_cds(model: &LwrModel, c: &Common) -> Result<CmsCdsReport, String> {
     fk(model, &mut d, &q_b);
     let x_d = frame_pose(model, &d, model.tip);
     let k_h = k_h();
-    let p = CmsCdsParams::default();
+    let mut p = CmsCdsParams::default();
+    if c.norm == Norm::Printed {
+        p.weights = teleimp_control::stiffness::Vect::repeat(1.0);
+    }
     let mut state = CmsCdsState::engage(model, &mut d, &q_b, &k_h, &p)
         .ok_or("J K_s^-1 J^T is singular at B")?;
     let mut cms = state;
@@ -209,6 +225,7 @@ fn run_cms_cds(model: &LwrModel, c: &Common) -> Result<CmsCdsReport, String> {
         flange_drift_m: dp,
         flange_drift_rad: dr,
         frozen_steps: frozen,
+        norm: c.norm,
     })
 }
 
@@ -272,8 +289,13 @@ pub fn run(e: Experiment) -> Result<(), Box<dyn std::error::Error>> {
                     r.reduction_percent
                 );
                 println!(
-                    "  (norm of vect(K_h - K_real) with blocks weighted 1/1000 m/N, 1/100, \
-                 1/20 rad/Nm)"
+                    "  ({})",
+                    match r.norm {
+                        Norm::Weighted =>
+                            "norm of vect(K_h - K_real) with blocks weighted \
+                                           1/1000 m/N, 1/100, 1/20 rad/Nm",
+                        Norm::Printed => "eq. 15's plain norm of vect(K_h - K_real), as printed",
+                    }
                 );
                 println!(
                     "  flange drift at most {:.2e} m, {:.2e} rad; CDS frozen in {} steps",
