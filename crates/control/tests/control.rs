@@ -172,6 +172,19 @@ fn min_effort_descends_monotonically_to_a_stationary_point_with_the_flange_held(
     );
 }
 
+/// One 1 ms step of CMS-CDS towards a constant K_h (K_h_dot = 0).
+fn fixed_k_h_step(
+    model: &LwrModel,
+    d: &mut LwrData,
+    state: &mut CmsCdsState,
+    q: &V7,
+    x_d: &Isometry3<f64>,
+    k_h: &Matrix6<f64>,
+    p: &CmsCdsParams,
+) -> Option<CmsCdsStep> {
+    cms_cds_step(model, d, state, q, x_d, k_h, &Matrix6::zeros(), p, 0.001)
+}
+
 #[test]
 fn cms_cds_beats_the_cms_only_optimum_for_a_reachable_target() {
     let model = lwr4plus();
@@ -197,18 +210,7 @@ fn cms_cds_beats_the_cms_only_optimum_for_a_reachable_target() {
     let mut q = q0;
     let mut last = None;
     for _ in 0..5000 {
-        let s = cms_cds_step(
-            &model,
-            &mut d,
-            &mut state,
-            &q,
-            &x_d,
-            &target,
-            &Matrix6::zeros(),
-            &p,
-            0.001,
-        )
-        .unwrap();
+        let s = fixed_k_h_step(&model, &mut d, &mut state, &q, &x_d, &target, &p).unwrap();
         assert!(s.k_cms > 0.0);
         assert!(!s.frozen);
         q = s.q;
@@ -240,17 +242,7 @@ fn safeguards_engage_near_singularities() {
         n: V7::zeros(),
     };
     // None: stretched exactly, the caller holds still.
-    if let Some(s) = cms_cds_step(
-        &model,
-        &mut d,
-        &mut state,
-        &q,
-        &x_d,
-        &k_h(),
-        &Matrix6::zeros(),
-        &p,
-        0.001,
-    ) {
+    if let Some(s) = fixed_k_h_step(&model, &mut d, &mut state, &q, &x_d, &k_h(), &p) {
         assert!(s.frozen, "CDS not frozen near the singularity");
         assert!(s.q.iter().all(|v| v.is_finite()) && s.k_cms >= p.k_min);
     }
@@ -280,18 +272,7 @@ fn a_capped_null_space_speed_never_raises_the_stiffness_error() {
     let (mut capped, mut worst_rise) = (0, 0.0f64);
     let mut previous: Option<f64> = None;
     for _ in 0..1000 {
-        let s = cms_cds_step(
-            &model,
-            &mut d,
-            &mut state,
-            &q,
-            &x_d,
-            &k_h(),
-            &Matrix6::zeros(),
-            &p,
-            0.001,
-        )
-        .unwrap();
+        let s = fixed_k_h_step(&model, &mut d, &mut state, &q, &x_d, &k_h(), &p).unwrap();
         assert!(!s.frozen);
         capped += (s.lambda_dot.abs() >= p.lambda_dot_max * (1.0 - 1e-12)) as usize;
         if let Some(e) = previous {
@@ -351,17 +332,7 @@ fn both_solvers_keep_every_joint_inside_its_limits() {
             continue;
         };
         for _ in 0..5000 {
-            let Some(s) = cms_cds_step(
-                &model,
-                &mut d,
-                &mut state,
-                &q,
-                &x_d,
-                &k_h(),
-                &Matrix6::zeros(),
-                &pc,
-                0.001,
-            ) else {
+            let Some(s) = fixed_k_h_step(&model, &mut d, &mut state, &q, &x_d, &k_h(), &pc) else {
                 break;
             };
             q = s.q;
