@@ -299,6 +299,13 @@ impl CartesianConfig {
     }
 }
 
+/// Cutoff of the Cartesian baseline's joint-velocity filter, Hz. Its damping acts on the
+/// filtered difference of measured positions, held for a 1 ms cycle: at 50 Hz the filter's
+/// lag made the baseline unstable on the simulated LWR about the flange axis (joint 7
+/// carries 4e-4 kg m^2, so 20 Nm/rad rings near 35 Hz; measured in crates/experiment's
+/// test `the_cartesian_baseline_holds_the_simulated_robot_still`).
+pub const BASELINE_VELOCITY_HZ: f64 = 200.0;
+
 /// Flags of a solver that missed this tick, in the order min-effort, CMS-CDS.
 pub const MISSED: [u64; 2] = [cf::MISSED_MIN_EFFORT, cf::MISSED_CMS_CDS];
 
@@ -334,6 +341,9 @@ pub struct Inputs {
     pub ft_publishing: bool,
     /// The newest estimator/stiffness K_h (row-major), when one came since the last tick.
     pub k_h: Option<[f64; 36]>,
+    /// The Cartesian baseline's set-point, the operator's reference (None: the flange pose
+    /// held since command mode began; fri-bridge reads no reference).
+    pub x_d: Option<Isometry3<f64>>,
 }
 
 /// The remote's answer to one measurement.
@@ -397,7 +407,7 @@ impl Remote {
             model: teleimp_robot_model::lwr4plus_with(payload),
             model_data: LwrData::default(),
             k_h,
-            qd_filters: [Biquad::butterworth_lowpass(50.0, 1000.0); 7],
+            qd_filters: [Biquad::butterworth_lowpass(BASELINE_VELOCITY_HZ, 1000.0); 7],
             last_msr_q: None,
             x_hold: None,
             last_ft: None,
@@ -491,7 +501,8 @@ impl Remote {
         };
         self.last_cart = commanding.then_some(cart);
 
-        let add_torque = self.baseline_torque(msr, dt, inputs.k_h, cartesian && commanding);
+        let add_torque =
+            self.baseline_torque(msr, dt, inputs.k_h, inputs.x_d, cartesian && commanding);
         let stiffness = if cartesian { [0.0; 7] } else { stiffness };
 
         let mut command = Command {
@@ -521,14 +532,15 @@ impl Remote {
         }
     }
 
-    /// The Cartesian baseline: tau = J^T K_h e_x - J^T D_c J qd around the flange pose held
-    /// since command mode began; the joint velocity is the measured position's difference,
-    /// low-passed at 50 Hz. Zero when `active` is false or the measurement is not finite.
+    /// The Cartesian baseline: tau = J^T K_h e_x - J^T D_c J qd around `x_d`, else the
+    /// flange pose held since command mode began; the joint velocity is the measured
+    /// position's difference, low-passed at [`BASELINE_VELOCITY_HZ`]. Zero when `active` is false or the measurement is not finite.
     fn baseline_torque(
         &mut self,
         msr: &Measurement,
         dt: f64,
         k_h: Option<[f64; 36]>,
+        x_d: Option<Isometry3<f64>>,
         active: bool,
     ) -> [f64; 7] {
         let q_msr = V7::from(msr.msr_jnt_pos.map(f64::from));
@@ -547,10 +559,11 @@ impl Remote {
             return [0.0; 7];
         }
         let (model, data) = (&self.model, &mut self.model_data);
-        let x_d = *self.x_hold.get_or_insert_with(|| {
+        let held = *self.x_hold.get_or_insert_with(|| {
             teleimp_robot_model::forward_kinematics(model, data, &q_msr);
             teleimp_robot_model::frame_pose(model, data, model.tip)
         });
+        let x_d = x_d.unwrap_or(held);
         let tau = cartesian_stiffness_torque(
             model,
             data,

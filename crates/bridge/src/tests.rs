@@ -257,6 +257,47 @@ fn cartesian_baseline_pulls_back_to_the_held_pose_with_zero_joint_stiffness() {
 }
 
 #[test]
+fn cartesian_baseline_follows_a_given_set_point() {
+    let cfg = Config {
+        controller: Controller::Cartesian,
+        ..joint_impedance()
+    };
+    let mut remote = Remote::new(cfg).unwrap();
+    let q0 = [0.1f32, 0.5, 0.0, -1.2, 0.0, 0.6, 0.0];
+    let model = teleimp_robot_model::lwr4plus();
+    let mut data = LwrData::default();
+    let q = V7::from(q0.map(f64::from));
+    teleimp_robot_model::forward_kinematics(&model, &mut data, &q);
+    let x = teleimp_robot_model::frame_pose(&model, &data, model.tip);
+    let j = teleimp_robot_model::frame_jacobian(&model, &data, model.tip);
+    // A set-point 1 cm below the flange: the torque is J^T K_h (0, 0, -0.01, 0, 0, 0), a
+    // 8 N push down (DEFAULT_K_H); the held pose (no set-point) gives none.
+    let below = Isometry3::from_parts(
+        (x.translation.vector - Vector3::z() * 0.01).into(),
+        x.rotation,
+    );
+    let inputs = Inputs {
+        x_d: Some(below),
+        ..Default::default()
+    };
+    let a = remote.tick(&measurement(State::Command, q0), &inputs);
+    let want = j.transpose() * nalgebra::Vector6::new(0.0, 0.0, -8.0, 0.0, 0.0, 0.0);
+    for i in 0..7 {
+        assert!(
+            (a.add_torque[i] - want[i]).abs() < 1e-3,
+            "{:?} vs {want}",
+            a.add_torque
+        );
+    }
+    let a = remote.tick(&measurement(State::Command, q0), &Inputs::default());
+    assert!(
+        a.add_torque.iter().all(|t| t.abs() < 1e-3),
+        "{:?}",
+        a.add_torque
+    );
+}
+
+#[test]
 fn joint_command_reports_what_was_sent() {
     let mut remote = Remote::new(joint_impedance()).unwrap();
     let mut m = measurement(State::Command, [0.2; 7]);
