@@ -1,90 +1,200 @@
-//! `teleimp experiment`: deterministic, and its figures keep the controllers' promises.
+//! `teleimp experiment`: the paper's experiments, deterministic, against an independent
+//! reference.
 
 use crate::common;
 
+use std::path::Path;
 use std::process::Command;
 
-use common::TELEIMP;
+use common::{TempDir, TELEIMP};
 
-fn run(args: &[&str]) -> serde_json::Value {
-    let out = Command::new(TELEIMP)
+/// Runs `teleimp experiment ARGS --out DIR` and returns DIR's report.json.
+fn run(args: &[&str], out: &Path) -> serde_json::Value {
+    let o = Command::new(TELEIMP)
         .arg("experiment")
         .args(args)
-        .arg("--json")
+        .arg("--out")
+        .arg(out)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(out.join("report.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
 }
 
-#[test]
-fn min_effort_and_cms_cds_figures() {
-    let a = run(&["cms-cds", "--seconds", "8"]);
-    let b = run(&["cms-cds", "--seconds", "8"]);
-    assert_eq!(a, b, "the experiment is not deterministic");
-    let me = &a["min_effort"];
-    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
-    println!("{a}");
-    assert!(f(me, "c_g_b") < f(me, "c_g_a"));
-    assert!(f(me, "reduction_percent") > 5.0);
-    assert!(f(me, "flange_drift_m") < 1e-4 && f(me, "flange_drift_rad") < 1e-3);
-    assert!(f(&a, "error_cms_cds") < f(&a, "error_cms_only"));
-    assert!(f(&a, "k_cms_cds") > 0.0);
-    assert!(f(&a, "flange_drift_m") < 1e-4 && f(&a, "flange_drift_rad") < 1e-3);
-    let only = run(&["min-effort", "--seconds", "8"]);
-    assert_eq!(&only, me);
-}
-
-/// With eq. 15's norm as printed (unweighted), CMS-CDS takes the self-motion far enough to
-/// reach a joint limit's margin; it reduces the error by over 10 % against CMS only and
-/// posture C stays inside every joint limit.
-#[test]
-fn cms_cds_with_the_printed_norm_stays_inside_the_joint_limits() {
-    let r = run(&["cms-cds", "--norm", "printed"]);
-    println!("{r}");
-    assert_eq!(r["norm"], "printed");
-    let f = |k: &str| r[k].as_f64().unwrap();
-    assert!(f("reduction_percent") > 10.0, "{}", f("reduction_percent"));
-    let model = teleimp_robot_model::lwr4plus();
-    let c: Vec<f64> = serde_json::from_value(r["posture_c"].clone()).unwrap();
-    for (i, q) in c.iter().enumerate() {
-        let j = &model.joints[i];
-        assert!(*q > j.lower && *q < j.upper, "joint {}: {q}", i + 1);
+fn f(v: &serde_json::Value, path: &[&str]) -> f64 {
+    let mut v = v;
+    for k in path {
+        v = &v[*k];
     }
-    assert!(f("flange_drift_m") < 1e-4 && f("flange_drift_rad") < 1e-3);
+    v.as_f64()
+        .unwrap_or_else(|| panic!("{path:?} is not a number: {v}"))
+}
+
+fn floats(v: &serde_json::Value) -> Vec<f64> {
+    serde_json::from_value(v.clone()).unwrap()
+}
+
+/// Acceptance of experiment 1 with the default CHOICES: C_g falls by >= 20 % from A to B
+/// and B is within 1 % of the basin minimum that Pinocchio's own self-motion trace reaches
+/// from A (tests/fixtures/paper1_self_motion.json, tools/pinocchio-reference); the stiffness
+/// error (eq. 15's norm) of CMS-CDS at C is >= 10 % below CMS alone, C is within 1 % of the
+/// local minimum along its self-motion (Pinocchio), and the error never rises once xi = 1.
+#[test]
+fn experiment_1_meets_the_paper_against_pinocchio() {
+    let dir = TempDir::new("paper1");
+    let r = run(&["paper-1"], &dir.0);
+    let e1 = &r["experiment_1"];
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("../fixtures/paper1_self_motion.json")).unwrap();
+    let inputs = &fixture["inputs"];
+    for k in ["posture_a", "posture_b", "posture_c", "k_s"] {
+        let (ours, theirs) = (floats(&e1[k]), floats(&inputs[k]));
+        for (a, b) in ours.iter().zip(&theirs) {
+            assert!(
+                (a - b).abs() < 1e-9,
+                "{k} of this run {ours:?} is not the fixture's {theirs:?}: regenerate it \
+                 (tools/pinocchio-reference/make_self_motion.sh DIR/report.json)"
+            );
+        }
+    }
+    assert_eq!(r["choices"]["w"], inputs["w"]);
+    assert_eq!(r["choices"]["k_h"], inputs["k_h"]);
+
+    let reduction = f(&r, &["c_g_reduction_percent"]);
+    assert!(reduction >= 20.0, "C_g reduction {reduction} %");
+    let (c_g_b, basin) = (f(e1, &["c_g_b"]), f(&fixture, &["c_g_basin_min"]));
+    assert!(
+        (f(e1, &["c_g_a"]) - f(&fixture, &["c_g_a"])).abs() < 1e-9 * basin,
+        "C_g(A) differs from Pinocchio's"
+    );
+    assert!(
+        c_g_b <= 1.01 * basin,
+        "C_g(B) {c_g_b} vs basin minimum {basin}"
+    );
+
+    let s_red = f(&r, &["stiffness_error_reduction_percent"]);
+    assert!(s_red >= 10.0, "stiffness error reduction {s_red} %");
+    let (e_c, e_min) = (
+        f(e1, &["cms_cds_c", "printed"]),
+        f(&fixture, &["stiffness", "e_local_min"]),
+    );
+    assert!(
+        e_c <= 1.01 * e_min,
+        "error at C {e_c} vs local minimum {e_min}"
+    );
+    let rise = f(e1, &["stiffness_error_max_rise_after_switch"]);
+    assert!(
+        rise <= 1e-9 * e_c,
+        "the error rose by {rise} after the switch"
+    );
+    assert_eq!(e1["inside_limits"], true);
+    assert!(f(e1, &["switch_done_s"]) > f(&r, &["choices", "press_start_s"]));
+}
+
+/// Experiment 2: the Cartesian baseline realises K_h (SEI < 0.01 on every axis), CMS-CDS
+/// tracks it better than CMS alone on average (the per-axis SEI is reported, not asserted:
+/// with the default operator CMS-CDS trades y for x), the forces of Cartesian and CMS-CDS
+/// differ by at most 20 % of the peak in RMS over the run, and pushing the simulated robot
+/// confirms the realised stiffness both are computed with.
+#[test]
+fn experiment_2_compares_the_three_controllers() {
+    let dir = TempDir::new("paper2");
+    let r = run(&["paper-2"], &dir.0);
+    for axis in ["x", "y", "z", "mean"] {
+        let s = f(&r, &["sei", "cartesian", axis]);
+        assert!(s < 0.01, "SEI of the Cartesian baseline on {axis}: {s}");
+    }
+    let (cds, only) = (
+        f(&r, &["sei", "cms_cds", "mean"]),
+        f(&r, &["sei", "cms_only", "mean"]),
+    );
+    assert!(cds < only, "mean SEI: CMS-CDS {cds} vs CMS only {only}");
+    let rms = f(&r, &["force_rms_difference_percent_of_peak"]);
+    assert!(rms <= 20.0, "force RMS difference {rms} % of the peak");
+    assert!(
+        f(&r, &["experiment_2", "peak_force_cartesian_n"]) > 2.0,
+        "no contact"
+    );
+    for p in ["probe_joint_stiffness", "probe_cartesian"] {
+        let d = f(&r, &["experiment_2", p, "relative_difference"]);
+        assert!(d < 0.05, "{p}: measured {d} off the computed stiffness");
+    }
+    for n in ["fig4.svg", "fig5.svg"] {
+        assert!(dir.0.join(n).exists(), "{n}");
+    }
+}
+
+/// Two runs with the same options write the same bytes; another option writes others.
+#[test]
+fn the_same_options_write_the_same_files() {
+    let (a, b, c) = (
+        TempDir::new("paper_a"),
+        TempDir::new("paper_b"),
+        TempDir::new("paper_c"),
+    );
+    run(&["paper"], &a.0);
+    run(&["paper"], &b.0);
+    let mut names: Vec<_> = std::fs::read_dir(&a.0)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    for n in [
+        "report.json",
+        "report.md",
+        "fig2.svg",
+        "fig3.svg",
+        "fig4.svg",
+        "fig5.svg",
+    ] {
+        assert!(names.iter().any(|x| x == n), "{n} missing: {names:?}");
+    }
+    for n in &names {
+        let (x, y) = (
+            std::fs::read(a.0.join(n)).unwrap(),
+            std::fs::read(b.0.join(n)).unwrap(),
+        );
+        assert!(x == y, "{n:?} differs between two runs");
+    }
+    run(&["paper-1", "--swivel", "2.7"], &c.0);
+    let (x, y) = (
+        std::fs::read(a.0.join("report.json")).unwrap(),
+        std::fs::read(c.0.join("report.json")).unwrap(),
+    );
+    assert!(x != y, "--swivel changed nothing");
 }
 
 #[test]
 fn bad_arguments_are_refused() {
+    let dir = TempDir::new("paper_bad");
+    let out = dir.0.to_str().unwrap();
     for args in [
-        ["min-effort", "--seconds", "0"],
-        ["min-effort", "--swivel", "9"],
-        ["cms-cds", "--alpha=-1", "--json"],
+        vec!["paper-1", "--out", out, "--seconds", "0"],
+        vec!["paper-1", "--out", out, "--swivel", "9"],
+        vec!["paper-1", "--out", out, "--alpha=-1"],
+        vec!["paper-1", "--out", out, "--f-c", "0"],
     ] {
-        let out = Command::new(TELEIMP)
+        let o = Command::new(TELEIMP)
             .arg("experiment")
-            .args(args)
+            .args(&args)
             .output()
             .unwrap();
-        assert!(!out.status.success(), "{args:?}");
-        assert!(
-            String::from_utf8_lossy(&out.stderr).starts_with("teleimp: "),
-            "{args:?}"
-        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?}");
+        assert!(err.starts_with("teleimp: --"), "{args:?}: {err}");
     }
-    // An unknown norm is refused by the argument parser, naming the value and the choices.
-    let out = Command::new(TELEIMP)
-        .args(["experiment", "cms-cds", "--norm", "euclid"])
+    // An unknown W is refused by the argument parser, naming the value and the choices.
+    let o = Command::new(TELEIMP)
+        .args(["experiment", "paper-1", "--out", out, "--w", "euclid"])
         .output()
         .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
     assert!(
-        err.contains("'euclid'") && err.contains("weighted") && err.contains("printed"),
+        err.contains("'euclid'")
+            && err.contains("identity")
+            && err.contains("inverse-torque-squared"),
         "{err}"
     );
 }

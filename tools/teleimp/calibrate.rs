@@ -46,6 +46,8 @@ use teleimp_emg::{
 use teleimp_replay::{Layout, Row, Rows};
 use teleimp_sim::operator::{CalibrationSession, EmgGenerator, Operator, SessionKind};
 
+use crate::progress::Progress;
+
 /// Seconds at the start of every session left to the filters.
 pub const WARMUP_S: f64 = 1.0;
 /// Seconds at the start of every stiffness trial not averaged (the envelope settling).
@@ -123,45 +125,6 @@ pub struct CalibrateArgs {
     /// Overwrite the operator file if it exists.
     #[arg(long)]
     force: bool,
-}
-
-/// A progress bar on stderr for long inputs: percent of `total` (bytes or simulated s).
-struct Progress {
-    total: f64,
-    done: f64,
-    shown: i64,
-    enabled: bool,
-}
-
-impl Progress {
-    fn new(total: f64, enabled: bool) -> Self {
-        Self {
-            total: total.max(1e-9),
-            done: 0.0,
-            shown: -1,
-            enabled,
-        }
-    }
-
-    fn advance(&mut self, by: f64, what: &str) {
-        self.done += by;
-        let percent = ((self.done / self.total) * 100.0).min(100.0) as i64;
-        if self.enabled && percent != self.shown {
-            self.shown = percent;
-            let bar = (percent / 5) as usize;
-            eprint!(
-                "\r[{}{}] {percent:3} % {what:<24}",
-                "#".repeat(bar),
-                " ".repeat(20 - bar)
-            );
-        }
-    }
-
-    fn finish(&self) {
-        if self.enabled && self.shown >= 0 {
-            eprintln!();
-        }
-    }
 }
 
 /// What the rows of one session feed: the envelope chain after warm-up, and per kind the

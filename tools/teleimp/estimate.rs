@@ -66,7 +66,8 @@ pub fn run(a: EstimateArgs) -> Result<(), Box<dyn std::error::Error>> {
         .chain((1..=6).flat_map(|r| (1..=6).map(move |c| format!("k{r}{c}"))))
         .collect();
     writeln!(out, "time_s,{}", names.join(","))?;
-    let (mut count, mut next_report) = (0u64, 0.1);
+    let mut count = 0u64;
+    let mut progress = crate::progress::Progress::new(total as f64, total > 1 << 20);
     while let Some(row) = rows.next() {
         let Row { t, values: raw, .. } = row?;
         let (env, p) = envelope.step(&raw);
@@ -83,14 +84,12 @@ pub fn run(a: EstimateArgs) -> Result<(), Box<dyn std::error::Error>> {
         }
         writeln!(out)?;
         count += 1;
-        let done = rows.bytes_read() as f64 / total as f64;
-        if done >= next_report {
-            eprint!("\r{:3.0} % ({count} samples)", done * 100.0);
-            next_report += 0.1;
+        if count.is_multiple_of(2000) {
+            progress.set(rows.bytes_read() as f64, "estimating");
         }
     }
     out.flush()?;
-    eprintln!();
+    progress.finish();
     println!("{count} samples at {} Hz -> {}", a.rate, a.out.display());
     Ok(())
 }

@@ -12,6 +12,7 @@ mod estimate;
 mod experiment;
 mod latency;
 mod model;
+mod progress;
 mod record;
 mod replay;
 mod status;

@@ -159,6 +159,8 @@ pub fn run(args: ReplayArgs, prefix: &str) -> Result<(), Error> {
 
     let mut counters = ReplayCounters::default();
     let mut ticks = 0u64;
+    // A bar for one pass (a looping replay has no end to show).
+    let mut progress = crate::progress::Progress::new(total as f64, !args.repeat && total > 1000);
     'passes: loop {
         counters.passes += 1;
         let start = monotonic_ns();
@@ -181,6 +183,7 @@ pub fn run(args: ReplayArgs, prefix: &str) -> Result<(), Error> {
                 sleep_until_ns(due.min(now + 50_000_000));
             }
             sink.send(m.bytes())?;
+            progress.advance(1.0, "replaying");
             ticks += 1;
             counters.published += 1;
         }
@@ -188,6 +191,7 @@ pub fn run(args: ReplayArgs, prefix: &str) -> Result<(), Error> {
             break;
         }
     }
+    progress.finish();
     heartbeat.send_now(process_state::STOPPING, ticks, counters)?;
     println!(
         "{}: published {} messages in {} pass(es)",
