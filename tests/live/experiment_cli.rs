@@ -198,3 +198,61 @@ fn bad_arguments_are_refused() {
         "{err}"
     );
 }
+
+/// `experiment sensitivity` (small sweeps): min-effort never raises C_g from any start, and
+/// C_g along the self-motion at the task pose spans what Pinocchio's independent trace of
+/// the same loop found (W = I, no payload: minimum 951.08 inside the limits).
+#[test]
+fn sensitivity_sweeps_and_the_self_motion_against_pinocchio() {
+    let dir = TempDir::new("sensitivity");
+    let o = Command::new(TELEIMP)
+        .args([
+            "experiment",
+            "sensitivity",
+            "--starts",
+            "10",
+            "--k-h",
+            "10",
+            "--out",
+        ])
+        .arg(&dir.0)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.0.join("sensitivity.json")).unwrap())
+            .unwrap();
+    let sets = r["c_g_over_starts"].as_array().unwrap();
+    assert_eq!(sets.len(), 6, "2 W x 3 payloads");
+    for s in sets {
+        let red = floats(&s["reductions_percent"]);
+        assert_eq!(red.len(), 10);
+        assert!(red.iter().all(|v| *v > -1e-6 && *v < 100.0), "{red:?}");
+    }
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("../fixtures/paper1_self_motion.json")).unwrap();
+    let p = &r["c_g_against_swivel"][0];
+    assert_eq!(
+        (p["w"].as_str(), p["payload_kg"].as_f64()),
+        (Some("identity"), Some(0.0))
+    );
+    let c_g = floats(&p["c_g"]);
+    let inside: Vec<bool> = serde_json::from_value(p["inside_limits"].clone()).unwrap();
+    let lowest = c_g
+        .iter()
+        .zip(&inside)
+        .filter(|(_, ok)| **ok)
+        .map(|(c, _)| *c)
+        .fold(f64::INFINITY, f64::min);
+    let theirs = f(&fixture, &["loop", "c_g_min"]);
+    assert!(
+        lowest >= theirs - 1e-6 && lowest <= theirs * 1.001,
+        "{lowest} vs Pinocchio's {theirs}"
+    );
+    let sweeps = r["cms_cds_over_k_h"].as_array().unwrap();
+    assert_eq!(sweeps.len(), 2);
+    for s in sweeps {
+        assert_eq!(s["cases"].as_array().unwrap().len(), 10);
+    }
+    assert!(dir.0.join("fig_sensitivity.svg").exists());
+}

@@ -14,6 +14,7 @@ use crate::progress::Progress;
 
 mod figures;
 mod report;
+mod sensitivity;
 
 #[derive(Subcommand, Debug)]
 pub enum Experiment {
@@ -31,6 +32,31 @@ pub enum Experiment {
     /// eq. 18 (fig4, fig5).
     #[command(name = "paper-2")]
     Paper2(PaperArgs),
+    /// How the two reductions depend on what the paper does not give: C_g reduction over
+    /// random start postures for W = I and 1/tau_max^2 and payloads 0, 0.5, 1 kg; C_g
+    /// against the swivel angle at the task pose; the CMS-CDS reduction over random K_h in
+    /// both norms against CMS alone at A and at B (sensitivity.md, sensitivity.json,
+    /// fig_sensitivity.svg).
+    Sensitivity(SensitivityArgs),
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct SensitivityArgs {
+    /// Directory for the figure and reports (created if missing; files in it are
+    /// replaced).
+    #[arg(long)]
+    out: PathBuf,
+    /// Random start postures per W and payload.
+    #[arg(long, default_value_t = 50)]
+    starts: usize,
+    /// Random K_h per norm.
+    #[arg(long, default_value_t = 50)]
+    k_h: usize,
+    /// Seed of the start postures and the K_h.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[command(flatten)]
+    choices: ChoiceArgs,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -149,6 +175,7 @@ pub fn run(e: Experiment) -> Result<(), Box<dyn std::error::Error>> {
         Experiment::Paper(a) => (a, "paper", true, true),
         Experiment::Paper1(a) => (a, "paper-1", true, false),
         Experiment::Paper2(a) => (a, "paper-2", false, true),
+        Experiment::Sensitivity(a) => return sensitivity::run(a),
     };
     let c = args.choices.choices()?;
     prepare(&args.out)?;
