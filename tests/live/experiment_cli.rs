@@ -256,3 +256,33 @@ fn sensitivity_sweeps_and_the_self_motion_against_pinocchio() {
     }
     assert!(dir.0.join("fig_sensitivity.svg").exists());
 }
+
+/// `experiment relaxed`: both tasks run in the same scenario and are reported side by side
+/// (no threshold: the figure is the result); the 5-DoF task's commands stay inside the
+/// joint limits and its stiffness error never rises once the switch has handed over.
+#[test]
+fn the_relaxed_task_is_reported_next_to_the_paper_task() {
+    let dir = TempDir::new("relaxed");
+    let r = run(&["relaxed"], &dir.0);
+    for k in [
+        "c_g_reduction_percent",
+        "stiffness_error_reduction_percent",
+        "relaxed_c_g_reduction_percent",
+        "relaxed_stiffness_error_reduction_percent",
+    ] {
+        assert!(f(&r, &[k]).is_finite(), "{k}");
+    }
+    let relaxed = &r["experiment_1_relaxed"];
+    assert_eq!(relaxed["inside_limits"], true);
+    let e_c = f(relaxed, &["cms_cds_c", "printed"]);
+    let rise = f(relaxed, &["stiffness_error_max_rise_after_switch"]);
+    assert!(rise <= 1e-9 * e_c, "the error rose by {rise}");
+    // The wider null space moved what the paper's task cannot: joint 7 (the spin about the
+    // peg's axis) differs at B.
+    let (b1, b2) = (
+        floats(&r["experiment_1"]["posture_b"]),
+        floats(&relaxed["posture_b"]),
+    );
+    assert!((b1[6] - b2[6]).abs() > 0.1, "{b1:?} vs {b2:?}");
+    assert!(dir.0.join("fig_relaxed.svg").exists());
+}

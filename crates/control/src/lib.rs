@@ -8,6 +8,8 @@
 //! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18);
 //! - [`reference`]: the operator's wrist pose mapped to the desired flange pose;
 //! - [`limits`]: the share of a null-space step that keeps every joint inside its limits;
+//! - [`task`]: both solvers for a task of fewer DoF (the peg's axis free: 2 DoF of
+//!   redundancy), beyond the paper;
 //! - [`solver_config`]: the solvers' configuration files, validated.
 //!
 //! Variables are named after the paper (k_cms, K_s, J_y, xi); each equation is cited where
@@ -22,6 +24,7 @@ pub mod reference;
 pub mod solver_config;
 pub mod stiffness;
 pub mod switch;
+pub mod task;
 
 pub type V7 = nalgebra::SVector<f64, 7>;
 pub type M7 = nalgebra::SMatrix<f64, 7, 7>;

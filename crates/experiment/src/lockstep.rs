@@ -21,6 +21,7 @@ use teleimp_bridge::{robot_state, Config, Controller, Inputs, Mode, Remote};
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
 use teleimp_control::reference::{Registration, TeleopReference};
+use teleimp_control::task::{cms_cds_task_step, min_effort_task_step, Task};
 use teleimp_control::V7;
 use teleimp_fri::{Command, Measurement, State, CMD_SIZE, MSR_SIZE};
 use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData, LwrModel, PayloadConfig};
@@ -94,6 +95,8 @@ pub struct LockStep {
     /// alone).
     pub min_effort_running: bool,
     pub cms: CmsCdsParams,
+    /// The solvers' task (the whole flange pose, or the peg's axis free).
+    pub task: Task,
     commanded: Commanded,
     cms_state: Option<CmsCdsState>,
     pub k_h: Matrix6<f64>,
@@ -157,6 +160,11 @@ impl LockStep {
             min_effort_on: true,
             min_effort_running: true,
             cms,
+            task: if c.relaxed {
+                Task::AxisFree
+            } else {
+                Task::Full
+            },
             commanded,
             cms_state: None,
             k_h: c.k_h(),
@@ -255,15 +263,19 @@ impl LockStep {
         let x_d = self.reference.current().unwrap_or(anchor);
 
         self.min_effort.alpha = if self.min_effort_on { self.alpha } else { 0.0 };
-        let me = min_effort_step(
-            model,
-            data,
-            &q_cmd,
-            &x_d,
-            &Vector6::zeros(),
-            &self.min_effort,
-            0.001,
-        );
+        let me = match self.task {
+            Task::Full => Some(min_effort_step(
+                model,
+                data,
+                &q_cmd,
+                &x_d,
+                &Vector6::zeros(),
+                &self.min_effort,
+                0.001,
+            )),
+            task => min_effort_task_step(model, data, &q_cmd, &x_d, task, &self.min_effort, 0.001),
+        }
+        .ok_or("min-effort: the task Jacobian is singular")?;
         let mut q_e = JointTarget {
             q: me.q.into(),
             cost: me.cost,
@@ -275,6 +287,18 @@ impl LockStep {
                 Commanded::CmsOnly => {
                     cms_only_step(model, data, st, &q_cmd, &x_d, &self.k_h, &self.cms, 0.001)
                 }
+                _ if self.task != Task::Full => cms_cds_task_step(
+                    model,
+                    data,
+                    st,
+                    &q_cmd,
+                    &x_d,
+                    self.task,
+                    &self.k_h,
+                    &self.k_h_dot,
+                    &self.cms,
+                    0.001,
+                ),
                 _ => cms_cds_step(
                     model,
                     data,

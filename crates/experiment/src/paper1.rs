@@ -74,6 +74,9 @@ pub struct Summary {
     pub stiffness_error_reduction_vs_b_percent: f64,
     /// The largest rise of the stiffness error from one cycle to the next once xi = 1.
     pub stiffness_error_max_rise_after_switch: f64,
+    /// How much the stiffness error still fell over the last 5 s of the run, % of its end
+    /// value (near 0: CMS-CDS has settled at C).
+    pub stiffness_error_last_5s_drop_percent: f64,
     /// Translational stiffness (N/m, base frame): desired, CMS-CDS at C, CMS alone at A.
     pub k_desired_xyz: [[f64; 3]; 3],
     pub k_cms_cds_xyz: [[f64; 3]; 3],
@@ -293,6 +296,19 @@ fn timeline(
     Ok(out)
 }
 
+/// The fall of the stiffness error over the last 5 s of `series`, % of its end value.
+fn last_5s_drop(series: &[Point]) -> f64 {
+    let Some(end) = series.last() else {
+        return 0.0;
+    };
+    let before = series
+        .iter()
+        .rev()
+        .find(|p| p.0 <= end.0 - 5.0)
+        .unwrap_or(&series[0]);
+    100.0 * (before.2 - end.2) / end.2.max(1e-12)
+}
+
 /// Runs experiment 1 in lock-step: the timeline with redundancy control (min-effort, then
 /// CMS-CDS) and without (the robot left at A, CMS alone); `progress` is called with the
 /// fraction done.
@@ -359,6 +375,7 @@ pub fn run(c: &Choices, mut progress: impl FnMut(f64)) -> Result<Paper1, String>
             cms_only_b,
             cms_cds_c,
             stiffness_error_max_rise_after_switch: with.max_rise,
+            stiffness_error_last_5s_drop_percent: last_5s_drop(&with.series),
             k_desired_xyz: xyz(&k_h),
             k_cms_cds_xyz: xyz(&realised(&model, &k_s, &with.q_c, with.k_end)),
             k_cms_only_xyz: xyz(&realised(&model, &k_s, &without.q_c, without.k_end)),

@@ -76,6 +76,9 @@ pub struct Choices {
     pub joint_damping: f64,
     /// Seed of the simulated operator (experiment 2: EMG, wrist motion).
     pub operator_seed: u64,
+    /// The solvers' task: false, the whole flange pose (the paper's, 1 DoF of redundancy);
+    /// true, the peg's axis free (5 DoF, 2 of redundancy; `teleimp experiment relaxed`).
+    pub relaxed: bool,
 }
 
 impl Default for Choices {
@@ -99,6 +102,7 @@ impl Default for Choices {
             seconds: 20.0,
             joint_damping: 0.7,
             operator_seed: 25,
+            relaxed: false,
         }
     }
 }

@@ -38,6 +38,10 @@ pub enum Experiment {
     /// both norms against CMS alone at A and at B (sensitivity.md, sensitivity.json,
     /// fig_sensitivity.svg).
     Sensitivity(SensitivityArgs),
+    /// Beyond the paper: experiment 1 with the peg's axis free (the peg is symmetric about
+    /// it), a task of 5 DoF with 2 of redundancy for both solvers, against the paper's
+    /// 1-DoF task in the same scenario (fig_relaxed.svg, report.md, report.json).
+    Relaxed(PaperArgs),
 }
 
 #[derive(Args, Debug, Clone)]
@@ -176,6 +180,7 @@ pub fn run(e: Experiment) -> Result<(), Box<dyn std::error::Error>> {
         Experiment::Paper1(a) => (a, "paper-1", true, false),
         Experiment::Paper2(a) => (a, "paper-2", false, true),
         Experiment::Sensitivity(a) => return sensitivity::run(a),
+        Experiment::Relaxed(a) => return relaxed(a),
     };
     let c = args.choices.choices()?;
     prepare(&args.out)?;
@@ -204,6 +209,95 @@ pub fn run(e: Experiment) -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "teleimp experiment {which}: {}, report.md, report.json in {}",
         files.join(", "),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// `experiment relaxed`: experiment 1 with the 1-DoF and the 5-DoF task.
+fn relaxed(args: &PaperArgs) -> Result<(), Box<dyn std::error::Error>> {
+    use figures::*;
+    let c = args.choices.choices()?;
+    prepare(&args.out)?;
+    let mut progress = Progress::new(2.0, true);
+    let full = paper1::run(&c, |f| progress.set(f, "1-DoF task"))?;
+    let free = Choices {
+        relaxed: true,
+        ..c.clone()
+    };
+    let relaxed = paper1::run(&free, |f| progress.set(1.0 + f, "peg axis free"))?;
+    progress.finish();
+    let mut report = report::Report::new(&c);
+    report.relaxed(&full, &relaxed);
+    write(&args.out.join("report.json"), &report.json())?;
+    write(&args.out.join("report.md"), &report.markdown())?;
+
+    let (a, b) = (&full.summary, &relaxed.summary);
+    let e0 = full
+        .series
+        .first()
+        .map_or(1.0, |x| x.stiffness_error)
+        .max(1e-12);
+    let pts = |r: &Paper1, f: &dyn Fn(&paper1::Sample) -> f64| -> Vec<(f64, f64)> {
+        r.series.iter().map(|x| (x.t, f(x))).collect()
+    };
+    let costs = Panel::new(
+        "Normalised costs: the paper's task (1 DoF of redundancy) and the peg's axis free (2)",
+        "t (s)",
+        "cost / cost at A",
+        vec![
+            Line::solid("C_g, 1 DoF", BLUE_, pts(&full, &|x| x.c_g / a.c_g_a)),
+            Line::solid(
+                "C_g, axis free",
+                GREEN_,
+                pts(&relaxed, &|x| x.c_g / b.c_g_a),
+            ),
+            Line::dashed(
+                "C_g, no redundancy control",
+                GREY,
+                pts(&full, &|x| x.c_g_without / a.c_g_a),
+            ),
+            Line::solid(
+                "stiffness error, 1 DoF",
+                ORANGE,
+                pts(&full, &|x| x.stiffness_error / e0),
+            ),
+            Line::solid(
+                "stiffness error, axis free",
+                RED_,
+                pts(&relaxed, &|x| x.stiffness_error / e0),
+            ),
+            Line::dashed(
+                "stiffness error, CMS alone",
+                BLACK_,
+                pts(&full, &|x| x.stiffness_error_without / e0),
+            ),
+        ],
+    );
+    let joints = Panel::new(
+        "Joint angles with the peg's axis free",
+        "t (s)",
+        "q (rad)",
+        (0..7)
+            .map(|i| {
+                Line::solid(
+                    &format!("q{}", i + 1),
+                    PALETTE[i],
+                    pts(&relaxed, &|x| x.q[i]),
+                )
+            })
+            .collect(),
+    );
+    figure(
+        &args.out.join("fig_relaxed.svg"),
+        "Beyond the paper: the peg's axis free (5-DoF task) against the whole flange pose",
+        2,
+        1,
+        &[costs, joints],
+    )?;
+    print!("{}", report.markdown());
+    println!(
+        "teleimp experiment relaxed: fig_relaxed.svg, report.md, report.json in {}",
         args.out.display()
     );
     Ok(())

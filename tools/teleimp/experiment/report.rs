@@ -6,6 +6,8 @@ use teleimp_experiment::scene::{Choices, Weight};
 
 use teleimp_experiment::paper2::Paper2;
 
+use teleimp_experiment::paper1::Paper1;
+
 use super::Experiment1;
 
 /// One row of report.md.
@@ -219,6 +221,68 @@ impl Report {
                 "{} N along x, y, z in turn at posture A with mid-run K_h held",
                 e.probe_joint_stiffness.push_n
             ),
+        );
+    }
+
+    pub fn relaxed(&mut self, full: &Paper1, relaxed: &Paper1) {
+        let (a, b) = (&full.summary, &relaxed.summary);
+        for (k, v) in [
+            ("c_g_reduction_percent", json!(a.c_g_reduction_percent)),
+            (
+                "stiffness_error_reduction_percent",
+                json!(a.stiffness_error_reduction_percent),
+            ),
+            (
+                "relaxed_c_g_reduction_percent",
+                json!(b.c_g_reduction_percent),
+            ),
+            (
+                "relaxed_stiffness_error_reduction_percent",
+                json!(b.stiffness_error_reduction_percent),
+            ),
+            ("experiment_1", json!(a)),
+            ("experiment_1_relaxed", json!(b)),
+        ] {
+            self.json.insert(k.into(), v);
+        }
+        self.row(
+            "C_g reduction, A to B",
+            "about 22 % (1 DoF)",
+            format!(
+                "1 DoF {:.1} %, peg axis free {:.1} %",
+                a.c_g_reduction_percent, b.c_g_reduction_percent
+            ),
+            "experiment 1's scenario; the relaxed task holds the flange position and the peg's \
+             axis direction (rotation about the axis free: 2 DoF of redundancy)"
+                .into(),
+        );
+        self.row(
+            "Stiffness error reduction, CMS-CDS at C against CMS alone (printed norm)",
+            "11.2 % (1 DoF)",
+            format!(
+                "1 DoF {:.1} %, peg axis free {:.1} %",
+                a.stiffness_error_reduction_percent, b.stiffness_error_reduction_percent
+            ),
+            format!(
+                "CMS alone is the same run without redundancy control in both; over the last \
+                 5 s of the {} s run the error still fell by {:.1} % (1 DoF) and {:.1} % (axis \
+                 free): --seconds 60 lets the wider null space settle further",
+                self.choices.seconds,
+                a.stiffness_error_last_5s_drop_percent,
+                b.stiffness_error_last_5s_drop_percent
+            ),
+        );
+        self.row(
+            "Joint limits, error rise after the switch",
+            "-",
+            format!(
+                "1 DoF: {}, {:.1e}; axis free: {}, {:.1e}",
+                if a.inside_limits { "inside" } else { "left" },
+                a.stiffness_error_max_rise_after_switch,
+                if b.inside_limits { "inside" } else { "left" },
+                b.stiffness_error_max_rise_after_switch
+            ),
+            "every command; the largest cycle-to-cycle rise once xi = 1".into(),
         );
     }
 

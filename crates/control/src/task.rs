@@ -1,0 +1,327 @@
+//! Both solvers for a task of fewer than 6 DoF: beyond the paper, which holds the whole
+//! flange pose (1 DoF of redundancy). The peg is symmetric about its axis (the flange z),
+//! so [`Task::AxisFree`] holds the flange position and the direction of that axis only: a
+//! task of 5 DoF, 2 of redundancy, and the null space of both solvers is 2-D.
+//!
+//! The same equations as [`crate::min_effort`] and [`crate::cms_cds`], written for any task
+//! Jacobian J_t (m x 7) and null-space basis N (7 x (7 - m)): with [`Task::Full`] they give
+//! the same steps as those (a test), which is their check. The realised stiffness stays the
+//! full 6x6 (J K_c^-1 J^T)^-1 of the flange: the robot's joints do not know the task.
+//! Dynamic matrices, since m varies; these run in the experiments, not on the live loop.
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, SymmetricEigen, Vector3};
+use teleimp_robot_model::{
+    forward_kinematics, frame_jacobian, frame_pose, gravity_derivative, gravity_torque,
+    jacobian_derivatives, pose_error, Jacobian, LwrData, LwrModel,
+};
+
+use crate::cms_cds::{j_qc, realised_stiffness, weighted, CmsCdsParams, CmsCdsState, CmsCdsStep};
+use crate::limits::null_space_share;
+use crate::min_effort::{effort_cost, effort_gradient, MinEffortParams, MinEffortStep};
+use crate::stiffness::{stiffness_error_norm, vect};
+use crate::V7;
+
+/// Which part of the flange pose the task holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Task {
+    /// The whole pose (the paper's task, 6 DoF).
+    Full,
+    /// Position and the direction of the flange z axis (the peg's): rotation about it is
+    /// free (5 DoF).
+    AxisFree,
+}
+
+/// J_t and the task error e_t at the flange pose `x` for the reference `x_d`. AxisFree:
+/// rows vx vy vz, then the angular velocity about the flange's x and y axes; the axis
+/// error is z x z_d (the rotation that turns the axis onto the desired one) on those axes.
+pub fn task(
+    task: Task,
+    j: &Jacobian<7>,
+    x: &Isometry3<f64>,
+    x_d: &Isometry3<f64>,
+) -> (DMatrix<f64>, DVector<f64>) {
+    let e = pose_error(x_d, x);
+    match task {
+        Task::Full => (
+            DMatrix::from_fn(6, 7, |r, c| j[(r, c)]),
+            DVector::from_fn(6, |r, _| e[r]),
+        ),
+        Task::AxisFree => {
+            let r = x.rotation.to_rotation_matrix();
+            let (ax, ay) = (
+                r.matrix().column(0).into_owned(),
+                r.matrix().column(1).into_owned(),
+            );
+            let z = r.matrix().column(2).into_owned();
+            let z_d: Vector3<f64> = x_d.rotation * Vector3::z();
+            let e_axis = z.cross(&z_d);
+            let jw = j.fixed_rows::<3>(3);
+            let mut jt = DMatrix::zeros(5, 7);
+            for c in 0..7 {
+                for row in 0..3 {
+                    jt[(row, c)] = j[(row, c)];
+                }
+                jt[(3, c)] = ax.dot(&jw.column(c));
+                jt[(4, c)] = ay.dot(&jw.column(c));
+            }
+            let et = DVector::from_vec(vec![e[0], e[1], e[2], ax.dot(&e_axis), ay.dot(&e_axis)]);
+            (jt, et)
+        }
+    }
+}
+
+/// A^T (A W^-1 A^T)^-1 weighted: the pseudo-inverse W^-1 A^T (A W^-1 A^T)^-1 for the
+/// diagonal weights `w` (None if A W^-1 A^T is singular).
+fn weighted_pinv(a: &DMatrix<f64>, w: &V7) -> Option<DMatrix<f64>> {
+    let w_inv = DMatrix::from_fn(7, 7, |r, c| if r == c { 1.0 / w[r] } else { 0.0 });
+    let m = a * &w_inv * a.transpose();
+    let m_inv = m.cholesky()?.inverse();
+    Some(w_inv * a.transpose() * m_inv)
+}
+
+/// An orthonormal basis (7 x (7 - m)) of ker J_t: the eigenvectors of I - J_t^+ J_t with
+/// eigenvalue 1, in a fixed order.
+pub fn null_basis(jt: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let pinv = weighted_pinv(jt, &V7::repeat(1.0))?;
+    let p = DMatrix::identity(7, 7) - &pinv * jt;
+    let eig = SymmetricEigen::new((&p + p.transpose()) * 0.5);
+    let cols: Vec<DVector<f64>> = (0..7)
+        .filter(|&i| eig.eigenvalues[i] > 0.5)
+        .map(|i| eig.eigenvectors.column(i).into_owned())
+        .collect();
+    (cols.len() == 7 - jt.nrows()).then(|| DMatrix::from_columns(&cols))
+}
+
+fn v7(v: &DVector<f64>) -> V7 {
+    V7::from_fn(|i, _| v[i])
+}
+
+/// [`crate::min_effort::min_effort_step`] for `task`: qdot_e = J_t^+ K_p e_t -
+/// alpha (I - J_t^+ J_t) grad C_g, the null-space part shortened near a joint limit, capped
+/// to the joint speed limit. None if J_t is singular.
+pub fn min_effort_task_step(
+    model: &LwrModel,
+    data: &mut LwrData,
+    q: &V7,
+    x_d: &Isometry3<f64>,
+    task_dofs: Task,
+    p: &MinEffortParams,
+    dt: f64,
+) -> Option<MinEffortStep> {
+    forward_kinematics(model, data, q);
+    let j = frame_jacobian(model, data, model.tip);
+    let flange = frame_pose(model, data, model.tip);
+    let tau_g = gravity_torque(model, data);
+    let h = gravity_derivative(model, data);
+    let cost = effort_cost(&tau_g, &p.w);
+    let gradient = effort_gradient(&h, &tau_g, &p.w);
+    let (jt, et) = task(task_dofs, &j, &flange, x_d);
+    let pinv = weighted_pinv(&jt, &V7::repeat(1.0))?;
+    let motion = v7(&(&pinv * &et * p.k_p));
+    let null = DMatrix::identity(7, 7) - &pinv * &jt;
+    let g = DVector::from_fn(7, |i, _| gradient[i]);
+    let null_step = -v7(&(null * g * p.alpha));
+    let share = null_space_share(
+        q,
+        &motion,
+        &null_step,
+        &model.lower_limits(),
+        &model.upper_limits(),
+        dt,
+    );
+    let mut qdot = motion + null_step * share;
+    let vmax = model.velocity_limits() * p.speed_fraction;
+    let over = (0..7).map(|i| qdot[i].abs() / vmax[i]).fold(0.0, f64::max);
+    if over > 1.0 {
+        qdot /= over;
+    }
+    Some(MinEffortStep {
+        q: q + qdot * dt,
+        qdot,
+        cost,
+        gradient,
+        pose_error: pose_error(x_d, &flange),
+        damped: false,
+    })
+}
+
+/// [`crate::cms_cds::cms_cds_step`] for `task`: qdot_c = J_t# K_p e_t + N lambda_dot with
+/// J_t# weighted by K_s and N a basis of ker J_t; J_y = [J_qc N, J_k] (21 x (8 - m)) and
+/// ydot from eq. 15 weighted and column-scaled; the cap on |lambda_dot| and the joint
+/// limits scale the whole ydot. None if J K_s^-1 J^T or J_t is singular.
+#[allow(clippy::too_many_arguments)]
+pub fn cms_cds_task_step(
+    model: &LwrModel,
+    data: &mut LwrData,
+    state: &mut CmsCdsState,
+    q: &V7,
+    x_d: &Isometry3<f64>,
+    task_dofs: Task,
+    k_h: &Matrix6<f64>,
+    k_h_dot: &Matrix6<f64>,
+    p: &CmsCdsParams,
+    dt: f64,
+) -> Option<CmsCdsStep> {
+    forward_kinematics(model, data, q);
+    let j = frame_jacobian(model, data, model.tip);
+    let flange = frame_pose(model, data, model.tip);
+    let w = weighted(&j, &state.k_s)?;
+    let (jt, et) = task(task_dofs, &j, &flange, x_d);
+    let motion = v7(&(weighted_pinv(&jt, &state.k_s)? * &et * p.k_p));
+    let n = null_basis(&jt)?;
+    let r = n.ncols();
+
+    let s = &p.weights;
+    let e_s = vect(&(k_h - realised_stiffness(&w, state.k_cms)));
+    let j_k = vect(&w.m_inv);
+    let dj = jacobian_derivatives(data, 6, &flange.translation.vector);
+    let jqc = j_qc(&dj, &w, state.k_cms);
+    let jqc_d = DMatrix::from_fn(21, 7, |row, c| jqc[(row, c)]);
+    let k_h_dot_prime = vect(k_h_dot) - jqc * motion;
+    let j_lambda = &jqc_d * &n;
+    let mut a = DMatrix::zeros(21, r + 1);
+    for row in 0..21 {
+        for c in 0..r {
+            a[(row, c)] = j_lambda[(row, c)] * s[row];
+        }
+        a[(row, r)] = j_k[row] * s[row] * p.k_nominal;
+    }
+    let b = DVector::from_fn(21, |row, _| {
+        (k_h_dot_prime[row] + e_s[row] * p.k_ps) * s[row]
+    });
+    let ata = a.transpose() * &a + DMatrix::identity(r + 1, r + 1) * 1e-12;
+    let z = ata.try_inverse()? * (a.transpose() * b);
+    let lambda = z.rows(0, r).into_owned();
+    let scale = (p.lambda_dot_max / lambda.norm().max(1e-300)).min(1.0);
+    let null_step = v7(&(&n * &lambda * scale));
+    let share = null_space_share(
+        q,
+        &motion,
+        &null_step,
+        &model.lower_limits(),
+        &model.upper_limits(),
+        dt,
+    );
+    let (null_step, k_dot) = (null_step * share, z[r] * p.k_nominal * scale * share);
+    let qdot = motion + null_step;
+    let stiffness_error = stiffness_error_norm(k_h, &realised_stiffness(&w, state.k_cms), s);
+    state.k_cms = (state.k_cms + k_dot * dt).clamp(p.k_min, p.k_max);
+    Some(CmsCdsStep {
+        q: q + qdot * dt,
+        qdot,
+        k_cms: state.k_cms,
+        lambda_dot: lambda.norm() * scale * share,
+        k_dot,
+        stiffness_error,
+        pose_error: pose_error(x_d, &flange),
+        frozen: false,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cms_cds::cms_cds_step;
+    use crate::min_effort::min_effort_step;
+    use nalgebra::{Translation3, UnitQuaternion, Vector6};
+
+    const Q: [f64; 7] = [0.3, -0.9, -0.6, 1.4, 0.5, -1.1, 0.2];
+
+    fn k_h() -> Matrix6<f64> {
+        let mut k = Matrix6::identity() * 20.0;
+        k[(0, 0)] = 900.0;
+        k[(1, 1)] = 600.0;
+        k[(2, 2)] = 1300.0;
+        k[(0, 1)] = 150.0;
+        k[(1, 0)] = 150.0;
+        k
+    }
+
+    fn reference(model: &LwrModel, q: &V7) -> Isometry3<f64> {
+        let mut d = LwrData::default();
+        forward_kinematics(model, &mut d, q);
+        let x = frame_pose(model, &d, model.tip);
+        Isometry3::from_parts(
+            Translation3::from(x.translation.vector + Vector3::new(0.002, -0.001, 0.003)),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015)) * x.rotation,
+        )
+    }
+
+    /// With the whole pose as the task, both task steps are the solvers' own steps.
+    #[test]
+    fn the_full_task_gives_the_solvers_own_steps() {
+        let model = teleimp_robot_model::lwr4plus();
+        let q = V7::from(Q);
+        let x_d = reference(&model, &q);
+        let mut d = LwrData::default();
+        let p = MinEffortParams::for_model(&model);
+        let a = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001);
+        let b = min_effort_task_step(&model, &mut d, &q, &x_d, Task::Full, &p, 0.001).unwrap();
+        assert!((a.qdot - b.qdot).amax() < 1e-9, "{} vs {}", a.qdot, b.qdot);
+
+        let cp = CmsCdsParams::default();
+        let mut s1 = CmsCdsState::engage(&model, &mut d, &q, &k_h(), &cp).unwrap();
+        let mut s2 = s1;
+        let kd = Matrix6::identity() * 3.0;
+        let a = cms_cds_step(&model, &mut d, &mut s1, &q, &x_d, &k_h(), &kd, &cp, 0.001).unwrap();
+        let b = cms_cds_task_step(
+            &model,
+            &mut d,
+            &mut s2,
+            &q,
+            &x_d,
+            Task::Full,
+            &k_h(),
+            &kd,
+            &cp,
+            0.001,
+        )
+        .unwrap();
+        assert!((a.qdot - b.qdot).amax() < 1e-9, "{} vs {}", a.qdot, b.qdot);
+        assert!((a.k_dot - b.k_dot).abs() < 1e-6 * a.k_dot.abs().max(1.0));
+        assert!((s1.k_cms - s2.k_cms).abs() < 1e-9);
+    }
+
+    /// AxisFree: J_t is J with the rotation about the flange z left out, its null space is
+    /// 2-D and orthonormal, the axis error matches the rotation error off the axis, and a
+    /// spin about the flange axis is in the null space.
+    #[test]
+    fn the_axis_free_task_leaves_the_spin_about_the_peg_free() {
+        let model = teleimp_robot_model::lwr4plus();
+        let q = V7::from(Q);
+        let mut d = LwrData::default();
+        forward_kinematics(&model, &mut d, &q);
+        let j = frame_jacobian(&model, &d, model.tip);
+        let x = frame_pose(&model, &d, model.tip);
+        let x_d = reference(&model, &q);
+        let (jt, et) = task(Task::AxisFree, &j, &x, &x_d);
+        assert_eq!((jt.nrows(), jt.ncols(), et.len()), (5, 7, 5));
+        let n = null_basis(&jt).unwrap();
+        assert_eq!(n.ncols(), 2);
+        assert!((n.transpose() * &n - DMatrix::identity(2, 2)).amax() < 1e-9);
+        assert!((&jt * &n).amax() < 1e-9);
+        // A joint velocity spinning the flange about its own z axis only: J qdot = (0, w z).
+        let z = x.rotation * Vector3::z();
+        let twist = Vector6::new(0.0, 0.0, 0.0, z.x, z.y, z.z);
+        let jf = DMatrix::from_fn(6, 7, |r, c| j[(r, c)]);
+        let spin = jf.clone().pseudo_inverse(1e-12).unwrap()
+            * DVector::from_column_slice(twist.as_slice());
+        assert!(
+            (&jt * &spin).amax() < 1e-9,
+            "a spin about the axis moves the task"
+        );
+        // The small rotation error of the reference, off the axis, by both measures.
+        let e = pose_error(&x_d, &x);
+        let off_axis = e.fixed_rows::<3>(3) - z * z.dot(&e.fixed_rows::<3>(3));
+        let r = x.rotation.to_rotation_matrix();
+        for (i, axis) in [0usize, 1].iter().enumerate() {
+            let a: Vector3<f64> = r.matrix().column(*axis).into_owned();
+            assert!(
+                (et[3 + i] - a.dot(&off_axis)).abs() < 2e-4,
+                "{} vs {}",
+                et[3 + i],
+                a.dot(&off_axis)
+            );
+        }
+    }
+}
