@@ -143,6 +143,13 @@ pub fn null_vector(j: &Jacobian<7>) -> V7 {
     }
 }
 
+/// The least-squares rate of k_cms for the weighted right-hand side `rhs` of eq. 15 with
+/// J_k = vect(M^-1): <J_k, rhs>_W / <J_k, J_k>_W.
+pub fn k_rate(j_k: &Vect, rhs: &Vect, weights: &Vect) -> f64 {
+    let b = j_k.component_mul(weights);
+    b.dot(&rhs.component_mul(weights)) / b.dot(&b)
+}
+
 /// The CMS-only least-squares fit: k = <vect K_h, b>_W / <b, b>_W with b = vect(M^-1).
 pub fn fit_k_cms(k_h: &M6, w: &Weighted, weights: &Vect) -> f64 {
     let b = vect(&w.m_inv).component_mul(weights);
@@ -197,8 +204,9 @@ pub struct CmsCdsStep {
 /// K_h_dot' = vect(K_h_dot) - J_qc J# K_p e_p (eq. 13-14);
 /// J_y = [J_qc n, J_k], ydot = J_y^+ (K_h_dot' + K_ps e_s) (eq. 15),
 /// weighted and column-scaled (CHOICE), then the safeguards: k_cms bounds, a cap on
-/// lambda_dot that scales the whole ydot (and so does a joint limit, [`crate::limits`]), and
-/// CDS frozen near singularities (CMS alone then).
+/// lambda_dot that scales the whole ydot, a joint limit that shortens lambda_dot
+/// ([`crate::limits`]) with k_dot fitted again to what is left, and CDS frozen near
+/// singularities (CMS alone then).
 /// None if J K_s^-1 J^T is singular (the arm is stretched): hold still.
 #[allow(clippy::too_many_arguments)]
 pub fn cms_cds_step(
@@ -223,11 +231,12 @@ pub fn cms_cds_step(
     let e_s = vect(&(k_h - realised_stiffness(&w, state.k_cms)));
     let j_k = vect(&w.m_inv);
     let frozen = w.sigma_min < p.sigma_min;
-    let (lambda_dot, k_dot) = if frozen {
+    // ydot of eq. 15, with what is left to fit once lambda_dot is known: the right-hand
+    // side and the column of lambda in J_y (zero when frozen).
+    let (lambda_dot, k_dot, rhs, j_lambda) = if frozen {
         // CMS alone: the least-squares rate of k_cms.
-        let b = j_k.component_mul(s);
-        let rhs = (vect(k_h_dot) + e_s * p.k_ps).component_mul(s);
-        (0.0, b.dot(&rhs) / b.dot(&b))
+        let rhs = vect(k_h_dot) + e_s * p.k_ps;
+        (0.0, k_rate(&j_k, &rhs, s), rhs, Vect::zeros())
     } else {
         let dj = jacobian_derivatives(data, 6, &flange.translation.vector);
         let jqc = j_qc(&dj, &w, state.k_cms);
@@ -243,16 +252,19 @@ pub fn cms_cds_step(
             j_lambda.component_mul(s),
             j_k.component_mul(s) * p.k_nominal,
         ]);
-        let b = (k_h_dot_prime + e_s * p.k_ps).component_mul(s);
+        let rhs = k_h_dot_prime + e_s * p.k_ps;
+        let b = rhs.component_mul(s);
         let ata = a.transpose() * a + nalgebra::Matrix2::identity() * 1e-12;
         let z: Vector2<f64> = ata.try_inverse()? * (a.transpose() * b);
         // The cap on |lambda_dot| scales the whole ydot, keeping its direction: clipping
         // lambda_dot alone leaves k_dot sized for the unclipped lambda_dot, and the error
         // rises before it falls.
         let scale = (p.lambda_dot_max / z[0].abs()).min(1.0);
-        (z[0] * scale, z[1] * p.k_nominal * scale)
+        (z[0] * scale, z[1] * p.k_nominal * scale, rhs, j_lambda)
     };
-    // Near a joint limit the self-motion is shortened, ydot scaled whole as by the cap.
+    // Near a joint limit the self-motion is shortened. The limit holds back the posture,
+    // not k_cms: k_dot is fitted again to what the shortened lambda_dot leaves of eq. 15
+    // (scaling it with the share froze k_cms while the self-motion stood at a limit).
     let share = null_space_share(
         q,
         &motion,
@@ -261,7 +273,12 @@ pub fn cms_cds_step(
         &model.upper_limits(),
         dt,
     );
-    let (lambda_dot, k_dot) = (lambda_dot * share, k_dot * share);
+    let (lambda_dot, k_dot) = if share < 1.0 {
+        let lambda_dot = lambda_dot * share;
+        (lambda_dot, k_rate(&j_k, &(rhs - j_lambda * lambda_dot), s))
+    } else {
+        (lambda_dot, k_dot)
+    };
     let qdot = motion + state.n * lambda_dot;
     let stiffness_error = stiffness_error_norm(k_h, &realised_stiffness(&w, state.k_cms), s);
     state.k_cms = (state.k_cms + k_dot * dt).clamp(p.k_min, p.k_max);

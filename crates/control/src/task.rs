@@ -15,10 +15,12 @@ use teleimp_robot_model::{
     jacobian_derivatives, pose_error, Jacobian, LwrData, LwrModel,
 };
 
-use crate::cms_cds::{j_qc, realised_stiffness, weighted, CmsCdsParams, CmsCdsState, CmsCdsStep};
+use crate::cms_cds::{
+    j_qc, k_rate, realised_stiffness, weighted, CmsCdsParams, CmsCdsState, CmsCdsStep,
+};
 use crate::limits::null_space_share;
 use crate::min_effort::{effort_cost, effort_gradient, MinEffortParams, MinEffortStep};
-use crate::stiffness::{stiffness_error_norm, vect};
+use crate::stiffness::{stiffness_error_norm, vect, Vect};
 use crate::V7;
 
 /// Which part of the flange pose the task holds.
@@ -147,8 +149,9 @@ pub fn min_effort_task_step(
 
 /// [`crate::cms_cds::cms_cds_step`] for `task`: qdot_c = J_t# K_p e_t + N lambda_dot with
 /// J_t# weighted by K_s and N a basis of ker J_t; J_y = [J_qc N, J_k] (21 x (8 - m)) and
-/// ydot from eq. 15 weighted and column-scaled; the cap on |lambda_dot| and the joint
-/// limits scale the whole ydot. None if J K_s^-1 J^T or J_t is singular.
+/// ydot from eq. 15 weighted and column-scaled; the cap on |lambda_dot| scales the whole
+/// ydot, a joint limit shortens lambda_dot and k_dot is fitted again. None if
+/// J K_s^-1 J^T or J_t is singular.
 #[allow(clippy::too_many_arguments)]
 pub fn cms_cds_task_step(
     model: &LwrModel,
@@ -186,9 +189,8 @@ pub fn cms_cds_task_step(
         }
         a[(row, r)] = j_k[row] * s[row] * p.k_nominal;
     }
-    let b = DVector::from_fn(21, |row, _| {
-        (k_h_dot_prime[row] + e_s[row] * p.k_ps) * s[row]
-    });
+    let rhs = k_h_dot_prime + e_s * p.k_ps;
+    let b = DVector::from_fn(21, |row, _| rhs[row] * s[row]);
     let ata = a.transpose() * &a + DMatrix::identity(r + 1, r + 1) * 1e-12;
     let z = ata.try_inverse()? * (a.transpose() * b);
     let lambda = z.rows(0, r).into_owned();
@@ -202,7 +204,15 @@ pub fn cms_cds_task_step(
         &model.upper_limits(),
         dt,
     );
-    let (null_step, k_dot) = (null_step * share, z[r] * p.k_nominal * scale * share);
+    // As in cms_cds_step: a limit shortens the self-motion, k_dot is fitted again.
+    let (null_step, k_dot) = if share < 1.0 {
+        let lambda_s = &lambda * (scale * share);
+        let moved = &j_lambda * &lambda_s;
+        let left = rhs - Vect::from_fn(|row, _| moved[row]);
+        (null_step * share, k_rate(&j_k, &left, s))
+    } else {
+        (null_step, z[r] * p.k_nominal * scale)
+    };
     let qdot = motion + null_step;
     let stiffness_error = stiffness_error_norm(k_h, &realised_stiffness(&w, state.k_cms), s);
     state.k_cms = (state.k_cms + k_dot * dt).clamp(p.k_min, p.k_max);

@@ -348,3 +348,55 @@ fn both_solvers_keep_every_joint_inside_its_limits() {
         "only {at_margin} of 6 runs reached a limit's margin"
     );
 }
+
+/// A joint limit holds the self-motion back, not k_cms: where CMS-CDS's self-motion stands
+/// at a limit's margin and K_h then rises by half, k_cms still follows to the CMS fit at
+/// that posture. (When the share of the limit scaled k_dot as well, k_cms stayed where it
+/// was: 33 % off.)
+#[test]
+fn k_cms_keeps_tracking_while_the_self_motion_stands_at_a_limit() {
+    let model = lwr4plus();
+    let (hi, pc) = (model.upper_limits(), CmsCdsParams::default());
+    let p = MinEffortParams::for_model(&model);
+    let start = |k: usize| {
+        let t = k as f64 * 0.7;
+        V7::from_fn(|i, _| 0.85 * hi[i] * ((i as f64 + 1.3) * t).sin())
+    };
+    let mut tested = 0;
+    for k in [9, 13, 17, 19, 32, 36] {
+        let mut d = LwrData::default();
+        let mut q = start(k);
+        let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
+        for _ in 0..20000 {
+            q = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001).q;
+        }
+        let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
+        let Some(mut state) = CmsCdsState::engage(&model, &mut d, &q, &k_h(), &pc) else {
+            continue;
+        };
+        for _ in 0..5000 {
+            q = fixed_k_h_step(&model, &mut d, &mut state, &q, &x_d, &k_h(), &pc)
+                .unwrap()
+                .q;
+        }
+        let k_up = k_h() * 1.5;
+        let mut blocked = 0;
+        for _ in 0..3000 {
+            let s = fixed_k_h_step(&model, &mut d, &mut state, &q, &x_d, &k_up, &pc).unwrap();
+            blocked += (s.lambda_dot == 0.0 && !s.frozen) as usize;
+            q = s.q;
+        }
+        if blocked < 2000 {
+            continue;
+        }
+        tested += 1;
+        let j = frame_jacobian(&model, &fk(&model, &q), model.tip);
+        let fit = fit_k_cms(&k_up, &weighted(&j, &state.k_s).unwrap(), &pc.weights);
+        assert!(
+            (state.k_cms - fit).abs() < 0.02 * fit,
+            "start {k}: k_cms {} against the fit {fit} at a limit",
+            state.k_cms
+        );
+    }
+    assert!(tested >= 1, "no start held the self-motion at a limit");
+}
