@@ -232,3 +232,44 @@ pub fn figure(
     std::fs::write(path, svg).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(())
 }
+
+/// PNG copies of the SVG figures `names` in `out`, rendered by rsvg-convert (librsvg) where
+/// it is installed: plotters draws PNG only with a font library, while its SVG needs none.
+/// Returns the PNG files written, or None without the renderer.
+pub fn png_copies(out: &Path, names: &[&str]) -> Result<Option<Vec<String>>, Error> {
+    let mut written = vec![];
+    for name in names {
+        let svg = out.join(name);
+        let png = svg.with_extension("png");
+        let run = std::process::Command::new("rsvg-convert")
+            .arg(&svg)
+            .arg("-o")
+            .arg(&png)
+            .output();
+        match run {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(format!("rsvg-convert {}: {e}", svg.display()).into()),
+            Ok(o) if !o.status.success() => {
+                return Err(format!(
+                    "rsvg-convert {}: {}",
+                    svg.display(),
+                    String::from_utf8_lossy(&o.stderr).trim()
+                )
+                .into())
+            }
+            Ok(_) => written.push(png.file_name().unwrap_or_default().to_string_lossy().into()),
+        }
+    }
+    Ok(Some(written))
+}
+
+/// Renders `names` to PNG where possible and says on stderr what was done.
+pub fn with_png(out: &Path, names: &[&str]) -> Result<Vec<String>, Error> {
+    match png_copies(out, names)? {
+        Some(p) => Ok(p),
+        None => {
+            eprintln!("teleimp experiment: no rsvg-convert on PATH: SVG only (apt install librsvg2-bin for PNG copies)");
+            Ok(vec![])
+        }
+    }
+}

@@ -85,10 +85,10 @@ pub struct ChoiceArgs {
     /// Posture A: rad of self-motion (flange held) from robot-sim's start posture.
     #[arg(long, default_value_t = 2.8, allow_negative_numbers = true)]
     swivel: f64,
-    /// Gradient gain alpha of the minimum-effort controller (scale it with W: C_g in Nm^2
-    /// with W = I is about 1e4 times larger than with 1/tau_max^2).
-    #[arg(long, default_value_t = 0.003)]
-    alpha: f64,
+    /// Gradient gain alpha of the minimum-effort controller [default: 0.003 with W = I,
+    /// 100 with 1/tau_max^2, whose C_g is about 1e4 times smaller].
+    #[arg(long)]
+    alpha: Option<f64>,
     /// Length of experiment 1, simulated s.
     #[arg(long, default_value_t = 20.0)]
     seconds: f64,
@@ -113,14 +113,17 @@ enum WeightArg {
 
 impl ChoiceArgs {
     fn choices(&self) -> Result<Choices, String> {
+        let w = match self.w {
+            WeightArg::Identity => Weight::Identity,
+            WeightArg::InverseTorqueSquared => Weight::InverseTorqueSquared,
+        };
         let c = Choices {
-            w: match self.w {
-                WeightArg::Identity => Weight::Identity,
-                WeightArg::InverseTorqueSquared => Weight::InverseTorqueSquared,
-            },
+            w,
             payload_kg: self.payload_kg,
             swivel_rad: self.swivel,
-            alpha: self.alpha,
+            alpha: self
+                .alpha
+                .unwrap_or(teleimp_experiment::sensitivity::alpha_for(w)),
             seconds: self.seconds,
             f_0: self.f_0,
             f_c: self.f_c,
@@ -205,10 +208,16 @@ pub fn run(e: Experiment) -> Result<(), Box<dyn std::error::Error>> {
     progress.finish();
     write(&args.out.join("report.json"), &report.json())?;
     write(&args.out.join("report.md"), &report.markdown())?;
+    let pngs = figures::with_png(&args.out, &files)?;
     print!("{}", report.markdown());
     println!(
         "teleimp experiment {which}: {}, report.md, report.json in {}",
-        files.join(", "),
+        files
+            .iter()
+            .map(|f| f.to_string())
+            .chain(pngs)
+            .collect::<Vec<_>>()
+            .join(", "),
         args.out.display()
     );
     Ok(())
@@ -295,9 +304,10 @@ fn relaxed(args: &PaperArgs) -> Result<(), Box<dyn std::error::Error>> {
         1,
         &[costs, joints],
     )?;
+    let pngs = with_png(&args.out, &["fig_relaxed.svg"])?.join(", ");
     print!("{}", report.markdown());
     println!(
-        "teleimp experiment relaxed: fig_relaxed.svg, report.md, report.json in {}",
+        "teleimp experiment relaxed: fig_relaxed.svg {pngs}, report.md, report.json in {}",
         args.out.display()
     );
     Ok(())

@@ -136,9 +136,10 @@ pub fn run(a: &SensitivityArgs) -> Result<(), Box<dyn std::error::Error>> {
     )?;
     write(&a.out.join("sensitivity.md"), &md)?;
     figure_sensitivity(&a.out, &over_starts, &profiles, &sweeps)?;
+    let pngs = with_png(&a.out, &["fig_sensitivity.svg"])?.join(", ");
     print!("{md}");
     println!(
-        "teleimp experiment sensitivity: fig_sensitivity.svg, sensitivity.md, sensitivity.json in {}",
+        "teleimp experiment sensitivity: fig_sensitivity.svg {pngs}, sensitivity.md, sensitivity.json in {}",
         a.out.display()
     );
     Ok(())
