@@ -141,6 +141,14 @@ fn draw_bars(area: &DrawingArea<SVGBackend, Shift>, p: &Panel, b: &Bars) -> Resu
             }))?
             .label(label.as_str())
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+        // The value above each bar: a bar near 0 is still read.
+        chart.draw_series(values.iter().enumerate().map(|(g, v)| {
+            Text::new(
+                format!("{v:.3}"),
+                (g as f64 + x0, v.max(0.0) + top * 0.02),
+                ("sans-serif", 11),
+            )
+        }))?;
     }
     chart
         .configure_series_labels()

@@ -98,11 +98,23 @@ pub struct ChoiceArgs {
     /// The soft switch: above F_0 + F_c the command is exactly q_c, N.
     #[arg(long, default_value_t = 5.0)]
     f_c: f64,
+    /// The stiffness error norm CMS-CDS descends in experiment 2 and the relaxed task:
+    /// `printed` (eq. 15's plain norm of vect(K_h - K_real)) or `weighted` (vect() blocks
+    /// weighted 1/1000 m/N, 1/100, 1/20 rad/Nm, the shipped solver's). Experiment 1 runs
+    /// and reports both.
+    #[arg(long, value_enum, default_value_t = NormArg::Printed)]
+    norm: NormArg,
     /// Seed of the simulated operator of experiment 2 (its EMG, arm and noise). 25: one
     /// whose stiffness rises with co-contraction on all three axes, as the paper's does
     /// (the simulated operators' M_sigma has random signs).
     #[arg(long, default_value_t = 25)]
     operator_seed: u64,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy)]
+enum NormArg {
+    Printed,
+    Weighted,
 }
 
 #[derive(ValueEnum, Debug, Clone, Copy)]
@@ -128,6 +140,10 @@ impl ChoiceArgs {
             f_0: self.f_0,
             f_c: self.f_c,
             operator_seed: self.operator_seed,
+            norm: match self.norm {
+                NormArg::Printed => Norm::Printed,
+                NormArg::Weighted => Norm::Weighted,
+            },
             ..Choices::default()
         };
         c.check().map_err(|e| {

@@ -188,8 +188,12 @@ impl Report {
             f(&e.cms_cds.sei),
             format!(
                 "(J K_c^-1 J^T)^-1 at the measured posture for the K_c sent, every ms of the {} s \
-                 run; simulated operator {seed}",
-                teleimp_experiment::paper2::SECONDS
+                 run; simulated operator {seed}; CMS-CDS alone from A, descending the {} norm",
+                teleimp_experiment::paper2::SECONDS,
+                match self.choices.norm {
+                    teleimp_experiment::scene::Norm::Printed => "printed",
+                    teleimp_experiment::scene::Norm::Weighted => "weighted",
+                }
             ),
         );
         self.row(
