@@ -304,10 +304,15 @@ impl Report {
              report.json (`choices`).\n\n\
              | quantity | paper | ours | the choices behind ours |\n|---|---|---|---|\n",
         );
+        // A '|' inside a cell (|F|) would end it.
+        let cell = |s: &str| s.replace('|', "\\|");
         for r in &self.rows {
             out.push_str(&format!(
                 "| {} | {} | {} | {} |\n",
-                r.quantity, r.paper, r.ours, r.behind
+                cell(&r.quantity),
+                cell(&r.paper),
+                cell(&r.ours),
+                cell(&r.behind)
             ));
         }
         out
