@@ -15,7 +15,7 @@ use ipc_types::SolverCounters;
 use ipc_types::{fri_state, mocap_valid, monotonic_ns, JointTarget, MocapFrame, RobotState};
 use nalgebra::Isometry3;
 use serde::de::DeserializeOwned;
-use teleimp_control::reference::{ReferenceConfig, TeleopReference};
+use teleimp_control::reference::{ReferenceConfig, SolverReference};
 use teleimp_control::V7;
 use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData, LwrModel, PayloadConfig};
 use teleimp_runtime::config::{self, Validate};
@@ -115,14 +115,13 @@ pub struct SolverNode<S: Solver> {
     states: Subscriber<RobotState>,
     targets: Publisher<JointTarget>,
     mocap: Polled<MocapFrame>,
-    reference: TeleopReference,
+    /// The anchor taken when command mode began, and the operator's reference from it.
+    reference: SolverReference,
     model: LwrModel,
     /// The model's joint position limits, lower and upper.
     limits: (V7, V7),
     data: LwrData,
     dt: f64,
-    /// The flange pose held since command mode began: the reference's anchor.
-    anchor: Option<Isometry3<f64>>,
     woken_ns: u64,
     ticks: u64,
     counters: SolverCounters,
@@ -146,13 +145,12 @@ impl<S: Solver> Node for SolverNode<S> {
             states: ctx.subscriber(&ROBOT_STATE)?,
             targets: ctx.publisher(S::OUTPUT)?,
             mocap: ctx.polled(&MOCAP)?,
-            reference: TeleopReference::new(cfg.reference().registration().map_err(|(_, r)| r)?),
+            reference: SolverReference::new(cfg.reference().registration().map_err(|(_, r)| r)?),
             limits: (model.lower_limits(), model.upper_limits()),
             model,
             data: LwrData::default(),
             dt: cfg.dt(),
             solver,
-            anchor: None,
             woken_ns: 0,
             ticks: 0,
             counters: SolverCounters::default(),
@@ -172,7 +170,6 @@ impl<S: Solver> Node for SolverNode<S> {
         };
         self.ticks += 1;
         if s.fri_state != fri_state::COMMAND {
-            self.anchor = None;
             self.solver.disengage();
             self.reference.disengage();
             self.mocap.receive_all(|_| {})?;
@@ -184,25 +181,25 @@ impl<S: Solver> Node for SolverNode<S> {
             self.counters.skipped += 1;
             return Ok(());
         }
-        let (model, data) = (&self.model, &mut self.data);
-        if self.anchor.is_none() && self.solver.engage(model, data, &q) {
-            forward_kinematics(model, data, &q);
-            self.anchor = Some(frame_pose(model, data, model.tip));
-        }
-        let Some(anchor) = self.anchor else {
+        let (model, data, solver) = (&self.model, &mut self.data, &mut self.solver);
+        let engaged = self.reference.anchor(|| {
+            solver.engage(model, data, &q).then(|| {
+                forward_kinematics(model, data, &q);
+                frame_pose(model, data, model.tip)
+            })
+        });
+        if engaged.is_none() {
             self.counters.skipped += 1;
             return Ok(());
-        };
+        }
         // The operator's reference while motion capture runs, else hold.
         let reference = &mut self.reference;
         self.mocap.receive_all(|f| {
-            reference.feed(
-                &f.wrist_pose,
-                f.valid_mask & mocap_valid::WRIST != 0,
-                &anchor,
-            );
+            reference.feed(&f.wrist_pose, f.valid_mask & mocap_valid::WRIST != 0);
         })?;
-        let x_d = reference.current().unwrap_or(anchor);
+        let Some(x_d) = reference.x_d() else {
+            return Ok(());
+        };
         let t0 = monotonic_ns();
         let at = At {
             model,

@@ -276,3 +276,58 @@ impl ReferenceConfig {
         })
     }
 }
+
+/// The solvers' shell decisions about the reference, shared by the solver processes and
+/// the lock-step experiments: the anchor taken when the solver engages in command mode,
+/// the operator's wrist through [`TeleopReference`], and the desired flange pose (the
+/// reference, or the anchor while no wrist frame has come).
+#[derive(Debug, Clone)]
+pub struct SolverReference {
+    reference: TeleopReference,
+    anchor: Option<Isometry3<f64>>,
+}
+
+impl SolverReference {
+    pub fn new(registration: Registration) -> Self {
+        Self {
+            reference: TeleopReference::new(registration),
+            anchor: None,
+        }
+    }
+
+    /// Monitor mode: the anchor and the reference's anchors are forgotten.
+    pub fn disengage(&mut self) {
+        self.anchor = None;
+        self.reference.disengage();
+    }
+
+    /// The anchor, taken from `engage` (the solver engages and gives the flange pose it
+    /// engaged at, or None) until it gives one.
+    pub fn anchor(
+        &mut self,
+        engage: impl FnOnce() -> Option<Isometry3<f64>>,
+    ) -> Option<Isometry3<f64>> {
+        if self.anchor.is_none() {
+            self.anchor = engage();
+        }
+        self.anchor
+    }
+
+    /// The anchor, if taken.
+    pub fn anchored(&self) -> Option<Isometry3<f64>> {
+        self.anchor
+    }
+
+    /// A motion-capture frame (wrist pose row-major, whether the wrist was seen); ignored
+    /// before the anchor is taken.
+    pub fn feed(&mut self, wrist_4x4: &[f64; 16], seen: bool) {
+        if let Some(anchor) = self.anchor {
+            self.reference.feed(wrist_4x4, seen, &anchor);
+        }
+    }
+
+    /// The desired flange pose: the reference, else the anchor; None before the anchor.
+    pub fn x_d(&self) -> Option<Isometry3<f64>> {
+        self.anchor.map(|a| self.reference.current().unwrap_or(a))
+    }
+}

@@ -20,7 +20,7 @@ use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
 use teleimp_bridge::{robot_state, Config, Controller, Inputs, Mode, Remote};
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
-use teleimp_control::reference::{Registration, TeleopReference};
+use teleimp_control::reference::{Registration, SolverReference};
 use teleimp_control::task::{cms_cds_task_step, min_effort_task_step, Task};
 use teleimp_control::V7;
 use teleimp_fri::{Command, Measurement, State, CMD_SIZE, MSR_SIZE};
@@ -101,8 +101,8 @@ pub struct LockStep {
     cms_state: Option<CmsCdsState>,
     pub k_h: Matrix6<f64>,
     pub k_h_dot: Matrix6<f64>,
-    reference: TeleopReference,
-    anchor: Option<Isometry3<f64>>,
+    /// The solvers' anchor and the operator's reference (their shell's).
+    reference: SolverReference,
     targets: [Option<JointTarget>; 2],
     origin: u64,
     /// Cycles since command mode began (None: not yet).
@@ -169,8 +169,7 @@ impl LockStep {
             cms_state: None,
             k_h: c.k_h(),
             k_h_dot: Matrix6::zeros(),
-            reference: TeleopReference::new(Registration::default()),
-            anchor: None,
+            reference: SolverReference::new(Registration::default()),
             targets: [None; 2],
             origin: 0,
             ticks: None,
@@ -193,7 +192,7 @@ impl LockStep {
 
     /// The flange pose the solvers anchored at when command mode began.
     pub fn anchor(&self) -> Option<Isometry3<f64>> {
-        self.anchor
+        self.reference.anchored()
     }
 
     /// The CMS-CDS state (K_s, k_cms), once engaged.
@@ -216,7 +215,7 @@ impl LockStep {
             targets: self.targets,
             k_h: Some(core::array::from_fn(|i| self.k_h[(i / 6, i % 6)])),
             x_d: match self.commanded {
-                Commanded::Cartesian => self.reference.current(),
+                Commanded::Cartesian => self.reference.x_d(),
                 _ => None,
             },
             ..Inputs::default()
@@ -243,24 +242,26 @@ impl LockStep {
         let commanding = msr.state == State::Command && state.fri_state == fri_state::COMMAND;
         if !commanding {
             self.targets = [None; 2];
-            self.anchor = None;
             self.cms_state = None;
             self.reference.disengage();
             return Ok(None);
         }
         let q_cmd = V7::from(answer.q);
         let (model, data) = (&self.model, &mut self.data);
-        if self.anchor.is_none() {
-            self.cms_state = CmsCdsState::engage(model, data, &q_cmd, &self.k_h, &self.cms);
+        // Both solvers engage at the first command: min-effort always, CMS-CDS where
+        // J K_s^-1 J^T is regular (else it sends nothing, as cms-cds-solver would).
+        let (cms_state, ticks) = (&mut self.cms_state, &mut self.ticks);
+        let (k_h, cms) = (&self.k_h, &self.cms);
+        self.reference.anchor(|| {
+            *cms_state = CmsCdsState::engage(model, data, &q_cmd, k_h, cms);
+            *ticks = Some(0);
             forward_kinematics(model, data, &q_cmd);
-            self.anchor = Some(frame_pose(model, data, model.tip));
-            self.ticks = Some(0);
-        }
-        let anchor = self.anchor.expect("set above");
+            Some(frame_pose(model, data, model.tip))
+        });
         if let Some((pose, seen)) = wrist {
-            self.reference.feed(pose, seen, &anchor);
+            self.reference.feed(pose, seen);
         }
-        let x_d = self.reference.current().unwrap_or(anchor);
+        let x_d = self.reference.x_d().ok_or("the solvers have no anchor")?;
 
         self.min_effort.alpha = if self.min_effort_on { self.alpha } else { 0.0 };
         let me = match self.task {
