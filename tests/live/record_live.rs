@@ -642,3 +642,38 @@ fn a_directory_or_a_full_disk_as_the_output_is_named() {
         "disk full (ENOSPC) writing /dev/full",
     );
 }
+
+/// 10 s of the full graph recorded: pymcap-cli's `doctor` (PyPI, tools/mcap-check/doctor.sh,
+/// which makes its own venv) finds 0 errors and 0 warnings. With one log_time per drain, a
+/// sample published during the drain had its publish_time after its log_time: 8 warnings
+/// in a 12 s recording of configs/graphs/sim_recorded.toml.
+#[test]
+fn a_recording_of_the_full_graph_passes_the_mcap_doctor() {
+    let prefix = unique_prefix("doctor");
+    let tmp = TempDir::new(&prefix);
+    let file = tmp.0.join("run.mcap");
+    let graph = write_full_graph(&tmp.0, free_udp_port(), "");
+    let mut text = std::fs::read_to_string(&graph).unwrap();
+    text.push_str(&format!(
+        "\n[[process]]\nname = \"recorder\"\nbinary = \"{TELEIMP}\"\nargs = [\"record\", \"--out\", \"{}\"]\n",
+        file.display()
+    ));
+    std::fs::write(&graph, text).unwrap();
+    let sup = Supervisor::start(&graph, &prefix);
+    std::thread::sleep(Duration::from_secs(10));
+    down(&prefix, sup);
+    let doctor = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/mcap-check/doctor.sh");
+    let out = std::process::Command::new(doctor)
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("{text}");
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains(" 0 errors, 0 warnings"), "{text}");
+    assert!(scan(&file, &Selection::default()).unwrap().channels["robot/state"].messages > 5000);
+}

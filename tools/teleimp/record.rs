@@ -5,7 +5,8 @@
 //! missed), and once a second lists the graph's services to pick up others of a known
 //! sample type that appeared later. It drains the subscribers on a WaitSet interval
 //! (default 5 ms; each subscriber queue holds one second, see services.rs), stamps each
-//! sample with its receive time (log_time) and hands batches to the writer thread, which
+//! sample with the time it took it (log_time, never before the publisher's own stamp on
+//! this machine's clock) and hands batches to the writer thread, which
 //! owns the file: chunk closes, compression, flushes and rotations never delay the
 //! draining. Losses are counted two ways: gaps in each publisher's seq (samples that were
 //! overwritten before the recorder read them) and batches refused because the writer
@@ -59,7 +60,8 @@ pub struct RecordArgs {
     /// Stop after this many seconds (default: at SIGINT/SIGTERM, e.g. `teleimp down`).
     #[arg(long)]
     seconds: Option<f64>,
-    /// How often the subscribers are drained, ms (log_time has this resolution).
+    /// How often the subscribers are drained, ms (a sample's log_time, when the recorder
+    /// took it, is at most this much after its publish time).
     #[arg(long, default_value_t = 5)]
     drain_ms: u64,
     /// Write the chunks uncompressed (default zstd).
@@ -193,9 +195,11 @@ struct TypedTap<T: Sample> {
 
 impl<T: Sample> Tap for TypedTap<T> {
     fn drain(&mut self, tap: u32, batch: &mut Batch) -> Result<usize, IceoryxError> {
-        let log_time = monotonic_ns();
         let (last, gaps) = (&mut self.last, &mut self.gaps);
         self.sub.receive_all_from(|publisher, s| {
+            // Each sample's own receive time: one stamp per drain came before the samples
+            // published during the drain (MCAP doctor: publish_time after log_time).
+            let log_time = monotonic_ns();
             let h = s.header();
             match last.iter_mut().find(|(p, _)| *p == publisher) {
                 Some((_, prev)) => {

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Check MCAP files against the MCAP container specification with pymcap-cli's `doctor`
+# (PyPI, independent of teleimp): print every finding and a summary per file, and exit
+# non-zero if any file has an error or a warning (info findings are printed only). Its
+# virtual environment is made once, under $MCAP_DOCTOR_VENV (default .venv-doctor here).
+# Usage: doctor.sh FILE.mcap [FILE.mcap ...]
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+venv="${MCAP_DOCTOR_VENV:-$here/.venv-doctor}"
+if [ ! -x "$venv/bin/pymcap-cli" ]; then
+    python3 -m venv "$venv"
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "pymcap-cli==0.34.0"
+fi
+exec "$venv/bin/python" "$here/doctor.py" "$venv/bin/pymcap-cli" "$@"
