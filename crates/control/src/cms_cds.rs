@@ -150,6 +150,45 @@ pub fn k_rate(j_k: &Vect, rhs: &Vect, weights: &Vect) -> f64 {
     b.dot(&rhs.component_mul(weights)) / b.dot(&b)
 }
 
+/// One step's least squares of eq. 15, as [`limit_self_motion`] needs it: the right-hand
+/// side K_h_dot' + K_ps e_s, J_k = vect(M^-1), the change of vect(K_real) that the
+/// null-space step makes (J_qc times it), and the k_dot fitted with it.
+pub struct SelfMotionFit {
+    pub rhs: Vect,
+    pub j_k: Vect,
+    pub moved: Vect,
+    pub k_dot: f64,
+}
+
+/// Near a joint limit the self-motion `null_step` is shortened ([`null_space_share`]).
+/// The limit holds back the posture, not k_cms: k_dot is fitted again to what the
+/// shortened step leaves of eq. 15 (scaling it with the share froze k_cms while the
+/// self-motion stood at a limit). Returns the share of `null_step` kept and k_dot.
+pub fn limit_self_motion(
+    model: &LwrModel,
+    q: &V7,
+    motion: &V7,
+    null_step: &V7,
+    fit: &SelfMotionFit,
+    weights: &Vect,
+    dt: f64,
+) -> (f64, f64) {
+    let share = null_space_share(
+        q,
+        motion,
+        null_step,
+        &model.lower_limits(),
+        &model.upper_limits(),
+        dt,
+    );
+    if share < 1.0 {
+        let left = fit.rhs - fit.moved * share;
+        (share, k_rate(&fit.j_k, &left, weights))
+    } else {
+        (share, fit.k_dot)
+    }
+}
+
 /// The CMS-only least-squares fit: k = <vect K_h, b>_W / <b, b>_W with b = vect(M^-1).
 pub fn fit_k_cms(k_h: &M6, w: &Weighted, weights: &Vect) -> f64 {
     let b = vect(&w.m_inv).component_mul(weights);
@@ -262,23 +301,21 @@ pub fn cms_cds_step(
         let scale = (p.lambda_dot_max / z[0].abs()).min(1.0);
         (z[0] * scale, z[1] * p.k_nominal * scale, rhs, j_lambda)
     };
-    // Near a joint limit the self-motion is shortened. The limit holds back the posture,
-    // not k_cms: k_dot is fitted again to what the shortened lambda_dot leaves of eq. 15
-    // (scaling it with the share froze k_cms while the self-motion stood at a limit).
-    let share = null_space_share(
+    let (share, k_dot) = limit_self_motion(
+        model,
         q,
         &motion,
         &(state.n * lambda_dot),
-        &model.lower_limits(),
-        &model.upper_limits(),
+        &SelfMotionFit {
+            rhs,
+            j_k,
+            moved: j_lambda * lambda_dot,
+            k_dot,
+        },
+        s,
         dt,
     );
-    let (lambda_dot, k_dot) = if share < 1.0 {
-        let lambda_dot = lambda_dot * share;
-        (lambda_dot, k_rate(&j_k, &(rhs - j_lambda * lambda_dot), s))
-    } else {
-        (lambda_dot, k_dot)
-    };
+    let lambda_dot = lambda_dot * share;
     let qdot = motion + state.n * lambda_dot;
     let stiffness_error = stiffness_error_norm(k_h, &realised_stiffness(&w, state.k_cms), s);
     state.k_cms = (state.k_cms + k_dot * dt).clamp(p.k_min, p.k_max);

@@ -84,6 +84,34 @@ pub fn motion_inverse(
     (j_pinv, M7::identity() - j_pinv * j, damped)
 }
 
+/// qdot = motion + the share of `null_step` that keeps every joint inside its limits
+/// ([`crate::limits`]; the task's motion is left whole), capped uniformly to
+/// `speed_fraction` of each joint's velocity limit.
+pub fn limited_qdot(
+    model: &LwrModel,
+    q: &V7,
+    motion: &V7,
+    null_step: &V7,
+    p: &MinEffortParams,
+    dt: f64,
+) -> V7 {
+    let share = null_space_share(
+        q,
+        motion,
+        null_step,
+        &model.lower_limits(),
+        &model.upper_limits(),
+        dt,
+    );
+    let mut qdot = motion + null_step * share;
+    let vmax = model.velocity_limits() * p.speed_fraction;
+    let over = (0..7).map(|i| qdot[i].abs() / vmax[i]).fold(0.0, f64::max);
+    if over > 1.0 {
+        qdot /= over;
+    }
+    qdot
+}
+
 /// One step of eq. 5, FIX (the printed "+ grad" climbs the cost):
 /// qdot_e = J^+ (xdot_d + K_p e_p) - alpha (I - J^+ J) grad C_g,
 /// its null-space part shortened near a joint limit ([`crate::limits`]), capped uniformly to
@@ -108,20 +136,7 @@ pub fn min_effort_step(
     let (j_pinv, null, damped) = motion_inverse(&j, p.sigma_min, p.dls_lambda);
     let motion = j_pinv * (xdot_d + e_p * p.k_p);
     let null_step = -(null * gradient * p.alpha);
-    let share = null_space_share(
-        q,
-        &motion,
-        &null_step,
-        &model.lower_limits(),
-        &model.upper_limits(),
-        dt,
-    );
-    let mut qdot = motion + null_step * share;
-    let vmax = model.velocity_limits() * p.speed_fraction;
-    let over = (0..7).map(|i| qdot[i].abs() / vmax[i]).fold(0.0, f64::max);
-    if over > 1.0 {
-        qdot /= over;
-    }
+    let qdot = limited_qdot(model, q, &motion, &null_step, p, dt);
     MinEffortStep {
         q: q + qdot * dt,
         qdot,

@@ -16,10 +16,12 @@ use teleimp_robot_model::{
 };
 
 use crate::cms_cds::{
-    j_qc, k_rate, realised_stiffness, weighted, CmsCdsParams, CmsCdsState, CmsCdsStep,
+    j_qc, limit_self_motion, realised_stiffness, weighted, CmsCdsParams, CmsCdsState, CmsCdsStep,
+    SelfMotionFit,
 };
-use crate::limits::null_space_share;
-use crate::min_effort::{effort_cost, effort_gradient, MinEffortParams, MinEffortStep};
+use crate::min_effort::{
+    effort_cost, effort_gradient, limited_qdot, MinEffortParams, MinEffortStep,
+};
 use crate::stiffness::{stiffness_error_norm, vect, Vect};
 use crate::V7;
 
@@ -123,20 +125,7 @@ pub fn min_effort_task_step(
     let null = DMatrix::identity(7, 7) - &pinv * &jt;
     let g = DVector::from_fn(7, |i, _| gradient[i]);
     let null_step = -v7(&(null * g * p.alpha));
-    let share = null_space_share(
-        q,
-        &motion,
-        &null_step,
-        &model.lower_limits(),
-        &model.upper_limits(),
-        dt,
-    );
-    let mut qdot = motion + null_step * share;
-    let vmax = model.velocity_limits() * p.speed_fraction;
-    let over = (0..7).map(|i| qdot[i].abs() / vmax[i]).fold(0.0, f64::max);
-    if over > 1.0 {
-        qdot /= over;
-    }
+    let qdot = limited_qdot(model, q, &motion, &null_step, p, dt);
     Some(MinEffortStep {
         q: q + qdot * dt,
         qdot,
@@ -196,23 +185,22 @@ pub fn cms_cds_task_step(
     let lambda = z.rows(0, r).into_owned();
     let scale = (p.lambda_dot_max / lambda.norm().max(1e-300)).min(1.0);
     let null_step = v7(&(&n * &lambda * scale));
-    let share = null_space_share(
+    let moved = &j_lambda * &lambda * scale;
+    let (share, k_dot) = limit_self_motion(
+        model,
         q,
         &motion,
         &null_step,
-        &model.lower_limits(),
-        &model.upper_limits(),
+        &SelfMotionFit {
+            rhs,
+            j_k,
+            moved: Vect::from_fn(|row, _| moved[row]),
+            k_dot: z[r] * p.k_nominal * scale,
+        },
+        s,
         dt,
     );
-    // As in cms_cds_step: a limit shortens the self-motion, k_dot is fitted again.
-    let (null_step, k_dot) = if share < 1.0 {
-        let lambda_s = &lambda * (scale * share);
-        let moved = &j_lambda * &lambda_s;
-        let left = rhs - Vect::from_fn(|row, _| moved[row]);
-        (null_step * share, k_rate(&j_k, &left, s))
-    } else {
-        (null_step, z[r] * p.k_nominal * scale)
-    };
+    let null_step = null_step * share;
     let qdot = motion + null_step;
     let stiffness_error = stiffness_error_norm(k_h, &realised_stiffness(&w, state.k_cms), s);
     state.k_cms = (state.k_cms + k_dot * dt).clamp(p.k_min, p.k_max);

@@ -15,9 +15,9 @@
 //! Not a copy of the live processes' loops: no sockets, shared memory, waits or clocks, so
 //! two runs with the same inputs are identical to the bit.
 
-use ipc_types::{fri_state, JointTarget};
+use ipc_types::JointTarget;
 use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
-use teleimp_bridge::{robot_state, Config, Controller, Inputs, Mode, Remote};
+use teleimp_bridge::{Config, Controller, Inputs, Mode, Remote};
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
 use teleimp_control::reference::{Registration, SolverReference};
@@ -104,7 +104,6 @@ pub struct LockStep {
     /// The solvers' anchor and the operator's reference (their shell's).
     reference: SolverReference,
     targets: [Option<JointTarget>; 2],
-    origin: u64,
     /// Cycles since command mode began (None: not yet).
     ticks: Option<u64>,
     cycles: u64,
@@ -171,7 +170,6 @@ impl LockStep {
             k_h_dot: Matrix6::zeros(),
             reference: SolverReference::new(Registration::default()),
             targets: [None; 2],
-            origin: 0,
             ticks: None,
             cycles: 0,
             model,
@@ -235,12 +233,10 @@ impl LockStep {
             return Err(format!("the robot left command mode at t = {t:.3} s"));
         }
 
-        // The state published for this measurement, and the solvers' steps from it.
-        let mut state = robot_state(&msr, self.cycles);
-        state.q_cmd = answer.q;
-        self.origin += 1;
-        let commanding = msr.state == State::Command && state.fri_state == fri_state::COMMAND;
-        if !commanding {
+        // The solvers' steps from the state published for this measurement: in command
+        // mode, from its q_cmd, the command just sent (previous-tick). The targets go to
+        // Remote::tick directly, so they carry no origin stamps.
+        if msr.state != State::Command {
             self.targets = [None; 2];
             self.cms_state = None;
             self.reference.disengage();
@@ -277,12 +273,11 @@ impl LockStep {
             task => min_effort_task_step(model, data, &q_cmd, &x_d, task, &self.min_effort, 0.001),
         }
         .ok_or("min-effort: the task Jacobian is singular")?;
-        let mut q_e = JointTarget {
+        let q_e = JointTarget {
             q: me.q.into(),
             cost: me.cost,
             ..Default::default()
         };
-        q_e.header.origin_ns = self.origin;
         let cms = self.cms_state.as_mut().and_then(|st| {
             let step = match self.commanded {
                 Commanded::CmsOnly => {
@@ -312,15 +307,13 @@ impl LockStep {
                     0.001,
                 ),
             }?;
-            let mut t = JointTarget {
+            Some(JointTarget {
                 q: step.q.into(),
                 k_cms: step.k_cms,
                 joint_stiffness: st.joint_stiffness().into(),
                 stiffness_error: step.stiffness_error,
                 ..Default::default()
-            };
-            t.header.origin_ns = self.origin;
-            Some(t)
+            })
         });
         self.targets = [self.min_effort_running.then_some(q_e), cms];
 

@@ -12,6 +12,7 @@
 
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 use serde::Serialize;
+use teleimp_control::cms_cds::{realised_stiffness, weighted};
 use teleimp_control::stiffness::sei;
 use teleimp_control::V7;
 use teleimp_emg::Estimator;
@@ -92,17 +93,16 @@ pub struct Replay {
     pub sei: [f64; 4],
 }
 
-/// The realised endpoint stiffness (J K_c^-1 J^T)^-1 of joint stiffness `k_c` at q.
+/// The realised endpoint stiffness (J K_c^-1 J^T)^-1 of joint stiffness `k_c` at q (eq. 7
+/// with k_cms = 1: teleimp_control's weighted J K_c^-1 J^T).
 pub fn joint_stiffness_realised(model: &LwrModel, q: &V7, k_c: &V7) -> Option<Matrix6<f64>> {
-    let mut d = LwrData::default();
-    forward_kinematics(model, &mut d, q);
-    let j = frame_jacobian(model, &d, model.tip);
     if !k_c.iter().all(|k| *k > 0.0) {
         return None;
     }
-    let compliance =
-        j * nalgebra::SMatrix::<f64, 7, 7>::from_diagonal(&k_c.map(|k| 1.0 / k)) * j.transpose();
-    compliance.try_inverse()
+    let mut d = LwrData::default();
+    forward_kinematics(model, &mut d, q);
+    let j = frame_jacobian(model, &d, model.tip);
+    Some(realised_stiffness(&weighted(&j, k_c)?, 1.0))
 }
 
 fn diag3(k: &Matrix6<f64>) -> [f64; 3] {
@@ -269,10 +269,9 @@ pub struct Paper2 {
     /// the cms-only variant (no null-space motion while it is pushed); the Cartesian law.
     pub probe_joint_stiffness: Probe,
     pub probe_cartesian: Probe,
-    /// EMG envelopes every 10 ms (MVC units).
+    /// EMG envelopes every 10 ms (MVC units). The reference profile of k_cms is the CMS
+    /// alone replay's k_cms (its least-squares fit at every step).
     pub envelopes: Vec<[f64; 8]>,
-    /// The CMS-only fit of k_cms every 10 ms: the reference profile of k_cms.
-    pub k_cms_reference: Vec<f64>,
 }
 
 /// Runs experiment 2 from posture `q0`; `progress` is called with the fraction done.
@@ -326,7 +325,6 @@ pub fn run(c: &Choices, q0: &V7, mut progress: impl FnMut(f64)) -> Result<Paper2
         force_rms_difference_in_contact_percent_of_peak: 100.0 * rms_contact / peak.max(1e-9),
         peak_force_cartesian_n: peak,
         envelopes: rec.envelopes.iter().step_by(10).copied().collect(),
-        k_cms_reference: cms_only.k_cms.clone(),
         cartesian,
         cms_cds,
         cms_only,

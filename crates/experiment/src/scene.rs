@@ -26,6 +26,17 @@ pub enum Weight {
     InverseTorqueSquared,
 }
 
+impl Weight {
+    /// The minimum-effort gradient gain alpha for this W (C_g with W = I is about 1e4
+    /// times larger than with 1/tau_max^2).
+    pub fn default_alpha(self) -> f64 {
+        match self {
+            Weight::Identity => 0.003,
+            Weight::InverseTorqueSquared => 100.0,
+        }
+    }
+}
+
 /// The stiffness error norm CMS-CDS descends and reports (eq. 15).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -90,7 +101,7 @@ impl Default for Choices {
             k_h: k_h_fixed(),
             f_0: 2.0,
             f_c: 5.0,
-            alpha: 0.003,
+            alpha: Weight::Identity.default_alpha(),
             norm: Norm::Printed,
             min_effort_on_s: 1.0,
             press_start_s: 5.05,

@@ -19,14 +19,6 @@ use teleimp_sim::operator::Rng;
 use crate::paper1::cms_only_at;
 use crate::scene::{self, Choices, Norm, Weight};
 
-/// The gradient gain for a W (C_g with W = I is about 1e4 times larger).
-pub fn alpha_for(w: Weight) -> f64 {
-    match w {
-        Weight::Identity => 0.003,
-        Weight::InverseTorqueSquared => 100.0,
-    }
-}
-
 /// Runs min-effort from q with the flange held until C_g changes by less than 1e-7 of
 /// itself over 1 s, or `max_s`; the end posture and its C_g.
 pub fn descend_c_g(model: &LwrModel, p: &MinEffortParams, q: &V7, max_s: f64) -> (V7, f64) {
@@ -104,7 +96,7 @@ pub fn c_g_over_starts(
     let model = choice.model();
     let mut p = MinEffortParams::for_model(&model);
     p.w = choice.w(&model);
-    p.alpha = alpha_for(w);
+    p.alpha = w.default_alpha();
     let mut d = LwrData::default();
     let mut reductions = Vec::with_capacity(starts.len());
     for (i, q) in starts.iter().enumerate() {

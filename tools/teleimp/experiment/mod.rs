@@ -133,9 +133,7 @@ impl ChoiceArgs {
             w,
             payload_kg: self.payload_kg,
             swivel_rad: self.swivel,
-            alpha: self
-                .alpha
-                .unwrap_or(teleimp_experiment::sensitivity::alpha_for(w)),
+            alpha: self.alpha.unwrap_or(w.default_alpha()),
             seconds: self.seconds,
             f_0: self.f_0,
             f_c: self.f_c,
@@ -418,7 +416,7 @@ fn figures_2(out: &Path, e: &Paper2) -> Result<(), Box<dyn std::error::Error>> {
             Line::dashed(
                 "reference (CMS-only fit)",
                 BLACK_,
-                over(&e.cms_only, &|i| e.k_cms_reference[i]),
+                over(&e.cms_only, &|i| e.cms_only.k_cms[i]),
             ),
         ],
     );

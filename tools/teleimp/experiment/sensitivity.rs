@@ -5,7 +5,7 @@ use std::path::Path;
 use serde_json::json;
 use teleimp_experiment::paper1;
 use teleimp_experiment::scene::{Norm, Weight};
-use teleimp_experiment::sensitivity::{self as sens, alpha_for};
+use teleimp_experiment::sensitivity as sens;
 
 use super::figures::*;
 use super::{prepare, write, SensitivityArgs};
@@ -49,7 +49,7 @@ pub fn run(a: &SensitivityArgs) -> Result<(), Box<dyn std::error::Error>> {
     let q_a = paper1::posture_a(&c, &model)?;
     let mut p = teleimp_control::min_effort::MinEffortParams::for_model(&model);
     p.w = c.w(&model);
-    p.alpha = alpha_for(c.w);
+    p.alpha = c.w.default_alpha();
     let (q_b, _) = sens::descend_c_g(&model, &p, &q_a, 30.0);
     let mut sweeps = vec![];
     for (i, norm) in [Norm::Printed, Norm::Weighted].into_iter().enumerate() {
