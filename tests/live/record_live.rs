@@ -644,7 +644,8 @@ fn a_directory_or_a_full_disk_as_the_output_is_named() {
 }
 
 /// 10 s of the full graph recorded: pymcap-cli's `doctor` (PyPI, tools/mcap-check/doctor.sh,
-/// which makes its own venv) finds 0 errors and 0 warnings. With one log_time per drain, a
+/// which makes its own venv) finds 0 errors and 0 warnings, and rosbags decodes every
+/// message with the exported teleimp_msgs types (tools/mcap-check/rosbags.sh). With one log_time per drain, a
 /// sample published during the drain had its publish_time after its log_time: 8 warnings
 /// in a 12 s recording of configs/graphs/sim_recorded.toml.
 #[test]
@@ -676,4 +677,28 @@ fn a_recording_of_the_full_graph_passes_the_mcap_doctor() {
     assert!(out.status.success(), "{text}");
     assert!(text.contains(" 0 errors, 0 warnings"), "{text}");
     assert!(scan(&file, &Selection::default()).unwrap().channels["robot/state"].messages > 5000);
+
+    // The same recording as a ROS 2 bag: rosbags (PyPI) decodes 100 % of it with the types
+    // of the exported teleimp_msgs package only, and re-encodes each to the same bytes.
+    let export = std::process::Command::new(TELEIMP)
+        .args(["record", "--export-msgs"])
+        .arg(&tmp.0)
+        .output()
+        .unwrap();
+    assert!(export.status.success(), "{export:?}");
+    let rosbags = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/mcap-check/rosbags.sh");
+    let out = std::process::Command::new(rosbags)
+        .arg(tmp.0.join("teleimp_msgs"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    println!("{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{text}");
+    let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["decoded"], summary["messages"], "{summary}");
+    assert_eq!(
+        summary["topics"]["robot/state"][0], "teleimp_msgs/msg/RobotState",
+        "{summary}"
+    );
 }

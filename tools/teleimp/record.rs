@@ -13,7 +13,8 @@
 //! thread fell behind (never blocks the drain).
 //!
 //! `--recover FILE` rebuilds a file whose recorder died; `--schemas` prints the ros2msg
-//! schema of every sample type.
+//! schema of every sample type; `--export-msgs DIR` writes them as the ROS 2 package
+//! teleimp_msgs.
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -27,7 +28,7 @@ use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use ipc_types::schema::StructDesc;
 use ipc_types::services::{ServiceSpec, ALL};
 use ipc_types::{monotonic_ns, process_state, RecorderCounters, Sample, SampleVisitor};
-use teleimp_recording::schema::{ros2msg, schema_name};
+use teleimp_recording::schema::{self, ros2msg, schema_name};
 use teleimp_recording::{cdr, recover, RecordingWriter, Selection, WriterOptions};
 use teleimp_runtime::{
     config, iceoryx_config, shutdown, Context, HeartbeatSender, IceoryxError, Subscriber,
@@ -81,11 +82,20 @@ pub struct RecordArgs {
     /// Print the ros2msg schema of every sample type (JSON) and exit.
     #[arg(long)]
     schemas: bool,
+    /// Write the sample types as the ROS 2 interface package DIR/teleimp_msgs
+    /// (package.xml, CMakeLists.txt, msg/*.msg) and exit. Built with colcon, it lets ROS 2
+    /// nodes and `ros2 bag play` use the recordings (their schema names are
+    /// teleimp_msgs/msg/NAME).
+    #[arg(long, value_name = "DIR")]
+    export_msgs: Option<PathBuf>,
 }
 
 pub fn run(args: RecordArgs, prefix: &str) -> Result<(), Error> {
     if args.schemas {
         return print_schemas();
+    }
+    if let Some(dir) = &args.export_msgs {
+        return export_msgs(dir);
     }
     if let Some(input) = &args.recover {
         return recover_file(input, args.out.as_deref());
@@ -112,6 +122,26 @@ fn print_schemas() -> Result<(), Error> {
         })
         .collect();
     println!("{}", serde_json::to_string_pretty(&types)?);
+    Ok(())
+}
+
+fn export_msgs(dir: &Path) -> Result<(), Error> {
+    let package = dir.join(schema::PACKAGE);
+    let files = schema::package_files(env!("CARGO_PKG_VERSION"));
+    for (relative, text) in &files {
+        let path = package.join(relative);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| format!("{}: cannot create the directory: {e}", parent.display()))?;
+        }
+        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    println!(
+        "teleimp record --export-msgs: wrote {} files of the ROS 2 package {} in {}",
+        files.len(),
+        schema::PACKAGE,
+        package.display()
+    );
     Ok(())
 }
 

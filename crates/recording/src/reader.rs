@@ -15,7 +15,7 @@ use mcap::sans_io::LinearReaderOptions;
 
 use crate::cdr;
 use crate::error::{explain, RecordingError};
-use crate::schema::{ros2msg, sample_type, MESSAGE_ENCODING, SCHEMA_ENCODING};
+use crate::schema::{is_recorded_definition, sample_type, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use crate::select::Selection;
 
 /// One recorded message.
@@ -118,7 +118,7 @@ fn check_channel(channel: &mcap::Channel, selection: &Selection) -> Result<Chann
             schema.name
         ));
     };
-    if schema.data.as_ref() != ros2msg(desc).as_bytes() {
+    if !is_recorded_definition(desc, &schema.name, &schema.data) {
         return Err(format!(
             "channel '{topic}': the recorded definition of {} differs from this build's \
              (recorded with another layout)",
