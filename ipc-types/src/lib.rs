@@ -640,6 +640,44 @@ heartbeat_counters! {
         /// Restarts so far, all processes.
         restarts,
     }
+
+    /// mocap-acquisition's counters: the acquisition counters, then the NatNet source's.
+    MocapCounters = 10 {
+        samples,
+        late,
+        gaps,
+        bad,
+        stale,
+        loops,
+        /// NatNet frames of data received.
+        records,
+        /// Duplicate or out-of-order frames (by frame number), dropped.
+        reordered,
+        /// Frames in which the wrist's rigid body was not tracked (or not yet known from
+        /// the model definitions): not published.
+        dropouts,
+        /// Frames published with the elbow or the shoulder marker untracked.
+        partial,
+        /// Connection requests re-sent because the server fell silent.
+        restarts,
+    }
+
+    /// emg-acquisition's counters: the acquisition counters, then the LSL source's.
+    EmgCounters = 11 {
+        samples,
+        late,
+        gaps,
+        bad,
+        stale,
+        loops,
+        /// LSL chunks pulled.
+        records,
+        /// Samples whose LSL timestamp was not after the previous one's, dropped.
+        reordered,
+        /// Chunks that arrived more than 50 ms after their newest sample was taken (the
+        /// LSL timestamp mapped to this host's clock).
+        late_chunks,
+    }
 }
 
 described! {

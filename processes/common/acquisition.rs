@@ -12,7 +12,10 @@
 use std::time::Duration;
 
 use ipc_types::services::ServiceSpec;
-use ipc_types::{monotonic_ns, AcquisitionCounters, FtCounters, HeartbeatCounters, Sample};
+use ipc_types::{
+    monotonic_ns, AcquisitionCounters, EmgCounters, FtCounters, HeartbeatCounters, MocapCounters,
+    Sample,
+};
 use teleimp_runtime::clock::{graph_epoch_ns, SampleClock};
 use teleimp_runtime::node::{Error, Node};
 use teleimp_runtime::{Context, ProcessArgs, Publisher, ReplayArgs};
@@ -62,6 +65,10 @@ pub enum ClockStart {
     Now,
     /// The first sample one period from now (a live sensor, whose readings are awaited).
     NextPeriod,
+    /// The device paces the stream with its own clock (an LSL outlet, a NatNet server):
+    /// every sample it delivers is published once, in order, as it arrives, never
+    /// resampled; the stream clock is not used.
+    Device,
 }
 
 /// What a network sensor counts on its side (sequence gaps, refused datagrams, ...).
@@ -73,6 +80,12 @@ pub struct SourceStats {
     pub reordered: u64,
     pub flagged: u64,
     pub restarts: u64,
+    /// Frames without the tracked body the stream is about (not published).
+    pub dropouts: u64,
+    /// Frames published with a part missing (an untracked marker).
+    pub partial: u64,
+    /// Chunks that arrived later than the device's own timestamps allow.
+    pub late_chunks: u64,
 }
 
 /// Heartbeat counters the driver fills from its own counts and the source's.
@@ -118,6 +131,55 @@ impl StreamCounters for FtCounters {
     }
 }
 
+impl StreamCounters for MocapCounters {
+    fn from_parts(b: AcquisitionCounters, s: SourceStats) -> Self {
+        MocapCounters {
+            samples: b.samples,
+            late: b.late,
+            gaps: b.gaps + s.gaps,
+            bad: b.bad + s.bad,
+            stale: b.stale,
+            loops: b.loops,
+            records: s.records,
+            reordered: s.reordered,
+            dropouts: s.dropouts,
+            partial: s.partial,
+            restarts: s.restarts,
+        }
+    }
+
+    fn summary(&self) -> String {
+        format!(
+            "; {} frames received, {} dropouts (wrist untracked), {} partial, {} reordered, \
+             {} refused, {} restarts",
+            self.records, self.dropouts, self.partial, self.reordered, self.bad, self.restarts
+        )
+    }
+}
+
+impl StreamCounters for EmgCounters {
+    fn from_parts(b: AcquisitionCounters, s: SourceStats) -> Self {
+        EmgCounters {
+            samples: b.samples,
+            late: b.late,
+            gaps: b.gaps + s.gaps,
+            bad: b.bad + s.bad,
+            stale: b.stale,
+            loops: b.loops,
+            records: s.records,
+            reordered: s.reordered,
+            late_chunks: s.late_chunks,
+        }
+    }
+
+    fn summary(&self) -> String {
+        format!(
+            "; {} chunks, {} late chunks, {} reordered, {} refused",
+            self.records, self.late_chunks, self.reordered, self.bad
+        )
+    }
+}
+
 /// One sensor stream's source.
 pub trait Source {
     type Sample: Sample;
@@ -139,8 +201,19 @@ pub trait Source {
         ipc_types::clock::sleep_until_ns(due_ns);
         Ok(())
     }
-    /// The sample `t` s into the stream, due at `due_ns`.
+    /// The sample `t` s into the stream, due at `due_ns` (clock-paced sources).
     fn sample(&mut self, t: f64, due_ns: u64) -> Next<Self::Sample>;
+    /// Device-paced sources ([`ClockStart::Device`]): waits at most `max` on the device (a
+    /// blocking socket, never a spin) and appends what arrived meanwhile, in order, each
+    /// sample with its origin (CLOCK_MONOTONIC ns of the measurement, if the device says).
+    fn receive(
+        &mut self,
+        max: Duration,
+        _out: &mut Vec<(Self::Sample, Option<u64>)>,
+    ) -> Result<(), Error> {
+        std::thread::sleep(max);
+        Ok(())
+    }
     /// Back to the start (a looped replay).
     fn rewind(&mut self) {}
     /// What the source counts on its side (nothing, but for a network sensor).
@@ -158,6 +231,9 @@ pub struct Acquisition<S: Source> {
     repeat: bool,
     counters: AcquisitionCounters,
     done: bool,
+    /// The device paces the stream ([`ClockStart::Device`]); what it delivered last.
+    device: bool,
+    arrived: Vec<(S::Sample, Option<u64>)>,
 }
 
 /// A source made from the command line: the source, a line saying what it is, and whether
@@ -185,9 +261,28 @@ fn clock(rate_hz: f64, start: ClockStart, frame: u64) -> SampleClock {
     let c = match start {
         ClockStart::GraphEpoch => SampleClock::new(rate_hz, graph_epoch_ns()).starting_at(now),
         ClockStart::Now => SampleClock::new(rate_hz, now),
-        ClockStart::NextPeriod => SampleClock::new(rate_hz, now).starting_at(now + 1),
+        ClockStart::NextPeriod | ClockStart::Device => {
+            SampleClock::new(rate_hz, now).starting_at(now + 1)
+        }
     };
     c.in_frames(frame)
+}
+
+impl<S: OpenSource> Acquisition<S> {
+    /// Publishes what a device-paced source delivered, in order, and wakes the
+    /// subscribers once.
+    fn publish_arrived(&mut self) -> Result<(), Error> {
+        for (mut value, origin_ns) in self.arrived.drain(..) {
+            let at = monotonic_ns();
+            let origin = origin_ns.unwrap_or(at);
+            let h = value.header_mut();
+            h.origin_ns = origin;
+            h.stamp_ns = if S::STAMP_AT_ORIGIN { origin } else { at };
+            self.publisher.publish(value, false)?;
+            self.counters.samples += 1;
+        }
+        Ok(self.publisher.notify()?)
+    }
 }
 
 impl<S: OpenSource> Node for Acquisition<S> {
@@ -208,6 +303,8 @@ impl<S: OpenSource> Node for Acquisition<S> {
         Ok(Self {
             publisher: ctx.publisher(S::SERVICE)?,
             clock: clock(rate_hz, source.clock_start(), S::FRAME),
+            device: source.clock_start() == ClockStart::Device,
+            arrived: Vec::with_capacity(64),
             source,
             repeat: opened.repeat,
             counters: AcquisitionCounters::default(),
@@ -215,7 +312,12 @@ impl<S: OpenSource> Node for Acquisition<S> {
         })
     }
 
-    fn wait(&mut self, _: Duration) -> Result<bool, Error> {
+    fn wait(&mut self, max: Duration) -> Result<bool, Error> {
+        if self.device {
+            self.arrived.clear();
+            self.source.receive(max, &mut self.arrived)?;
+            return Ok(!self.arrived.is_empty());
+        }
         // The clock paces the stream (at most a frame, 5 ms at 200 Hz, well inside the
         // heartbeat period).
         self.source.wait_until(self.clock.frame_due_ns())?;
@@ -223,6 +325,9 @@ impl<S: OpenSource> Node for Acquisition<S> {
     }
 
     fn on_wake(&mut self) -> Result<(), Error> {
+        if self.device {
+            return self.publish_arrived();
+        }
         let now = monotonic_ns();
         let mut published = 0;
         while self.clock.next_due_ns() <= now {

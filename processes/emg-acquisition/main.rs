@@ -18,7 +18,7 @@ mod acquisition;
 
 use acquisition::{Acquisition, ClockStart, Kind, Next, OpenSource, Opened, SimOrReplay, Source};
 use ipc_types::services::{ServiceSpec, EMG};
-use ipc_types::{AcquisitionCounters, EmgSample, N_EMG};
+use ipc_types::{EmgCounters, EmgSample, N_EMG};
 use teleimp_replay::Cursor;
 use teleimp_runtime::node::{self, Error};
 use teleimp_sim::operator::{EmgGenerator, Operator};
@@ -31,7 +31,7 @@ enum Emg {
 
 impl Source for Emg {
     type Sample = EmgSample;
-    type Counters = AcquisitionCounters;
+    type Counters = EmgCounters;
     const SERVICE: &'static ServiceSpec = &EMG;
     /// 1 ms of the 2 kHz stream per wake-up.
     const FRAME: u64 = 2;

@@ -244,6 +244,7 @@ impl Netft {
             reordered: s.duplicates + s.out_of_order,
             flagged: self.flagged,
             restarts: self.restarts,
+            ..SourceStats::default()
         }
     }
 }

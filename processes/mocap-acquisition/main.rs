@@ -8,29 +8,44 @@
 //! - `replay`: a CSV file of the layout teleimp_replay::MOCAP or the sensors/mocap channel
 //!   of an MCAP recording (`.mcap`), resampled to 200 Hz (teleimp_replay::mocap: positions
 //!   linearly, the wrist orientation by slerp; between two rows, a marker counts as seen
-//!   only when it was seen in both).
+//!   only when it was seen in both);
+//! - `natnet`: OptiTrack Motive over NatNet (unicast), every frame published as it arrives
+//!   (natnet.rs); heartbeat counters ipc_types::MocapCounters.
 
 // The driver serves all three sensing processes; this one leaves parts of it unused (a
 // network source's stale periods and clock start, ft-acquisition's).
 #[allow(dead_code)]
 #[path = "../common/acquisition.rs"]
 mod acquisition;
+mod natnet;
 
 use std::path::PathBuf;
 
-use acquisition::{Acquisition, ClockStart, Kind, Next, OpenSource, Opened, SimOrReplay, Source};
+use std::time::Duration;
+
+use acquisition::{Acquisition, ClockStart, Next, OpenSource, Opened, Source, SourceStats};
 use ipc_types::services::{ServiceSpec, MOCAP};
-use ipc_types::{AcquisitionCounters, MocapFrame};
+use ipc_types::{MocapCounters, MocapFrame};
+use natnet::{Natnet, NatnetArgs};
 use teleimp_replay::{mocap, Cursor};
 use teleimp_runtime::config;
 use teleimp_runtime::node::{self, Error};
+use teleimp_runtime::{Context, ReplayArgs};
 use teleimp_sim::arm::{ArmConfig, ArmTask, MocapGenerator};
 use teleimp_sim::Scenario;
 
 #[derive(Debug, clap::Args)]
 struct Args {
+    /// Where the frames come from.
+    #[arg(long, value_enum, default_value_t = Kind::Sim)]
+    source: Kind,
+    /// sim: seed of the simulated operator (the same for every sensing process of a graph).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     #[command(flatten)]
-    stream: SimOrReplay,
+    replay: ReplayArgs,
+    #[command(flatten)]
+    natnet: NatnetArgs,
     /// sim: the scenario (hole depth); the built-in peg-in-hole scenario without it.
     #[arg(long)]
     scenario: Option<PathBuf>,
@@ -40,15 +55,27 @@ struct Args {
     start_height: f64,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Kind {
+    /// The simulated operator's arm.
+    Sim,
+    /// A CSV file or an MCAP recording (--file).
+    Replay,
+    /// OptiTrack Motive (NatNet 3.0-4.x, unicast).
+    Natnet,
+}
+
 /// The frames' source.
 enum Mocap {
     Sim(Box<MocapGenerator>),
     Replay(Cursor<14>),
+    /// The server's flags, and its client once the graph is joined.
+    Natnet(Box<NatnetArgs>, Option<Box<Natnet>>),
 }
 
 impl Source for Mocap {
     type Sample = MocapFrame;
-    type Counters = AcquisitionCounters;
+    type Counters = MocapCounters;
     const SERVICE: &'static ServiceSpec = &MOCAP;
     const UNIT: &'static str = "frames";
 
@@ -56,6 +83,26 @@ impl Source for Mocap {
         match self {
             Mocap::Sim(_) => ClockStart::GraphEpoch,
             Mocap::Replay(_) => ClockStart::Now,
+            Mocap::Natnet(..) => ClockStart::Device,
+        }
+    }
+
+    fn receive(
+        &mut self,
+        max: Duration,
+        out: &mut Vec<(MocapFrame, Option<u64>)>,
+    ) -> Result<(), Error> {
+        match self {
+            Mocap::Natnet(_, Some(n)) => n.receive(max, out)?,
+            _ => std::thread::sleep(max),
+        }
+        Ok(())
+    }
+
+    fn stats(&self) -> SourceStats {
+        match self {
+            Mocap::Natnet(_, Some(n)) => n.stats(),
+            _ => SourceStats::default(),
         }
     }
 
@@ -69,6 +116,7 @@ impl Source for Mocap {
                 Some(f) => f,
                 None => return Next::End,
             },
+            Mocap::Natnet(..) => return Next::Stale,
         };
         Next::Sample {
             value,
@@ -89,7 +137,7 @@ impl OpenSource for Mocap {
     type Args = Args;
 
     fn open(args: Args) -> Result<Opened<Self>, Error> {
-        let (source, describe) = match args.stream.source {
+        let (source, describe) = match args.source {
             Kind::Sim => {
                 let scenario: Scenario = config::load_or_builtin(
                     args.scenario.as_deref(),
@@ -104,26 +152,40 @@ impl OpenSource for Mocap {
                     .into());
                 }
                 let task = ArmTask::for_scenario(&scenario, args.start_height);
-                let generator = MocapGenerator::new(args.stream.seed, ArmConfig::default(), task);
+                let generator = MocapGenerator::new(args.seed, ArmConfig::default(), task);
                 (
                     Mocap::Sim(Box::new(generator)),
-                    format!("simulated arm (seed {})", args.stream.seed),
+                    format!("simulated arm (seed {})", args.seed),
                 )
             }
             Kind::Replay => {
-                let file = args.stream.replay.file()?;
+                let file = args.replay.file()?;
                 let table =
                     teleimp_replay::open(file, &teleimp_replay::MOCAP, &MOCAP, mocap::row_of)?;
                 mocap::check_table(&table)?;
                 let describe = format!("replaying {}", table.summary());
                 (Mocap::Replay(Cursor::new(table)), describe)
             }
+            Kind::Natnet => {
+                Natnet::check(&args.natnet)?;
+                (
+                    Mocap::Natnet(Box::new(args.natnet), None),
+                    "NatNet client".into(),
+                )
+            }
         };
         Ok(Opened {
             source,
             describe,
-            repeat: args.stream.replay.repeat,
+            repeat: args.replay.repeat,
         })
+    }
+
+    fn start(&mut self, ctx: &Context) -> Result<(), Error> {
+        if let Mocap::Natnet(args, client @ None) = self {
+            *client = Some(Box::new(Natnet::open(args, &ctx.name)?));
+        }
+        Ok(())
     }
 }
 

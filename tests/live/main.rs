@@ -7,6 +7,7 @@ mod common;
 mod acquisition_live;
 mod adversarial;
 mod calibrate_cli;
+mod devices_live;
 mod estimate_cli;
 mod estimator_live;
 mod experiment_cli;

@@ -1,0 +1,353 @@
+//! The device sources against independent peers on loopback: mocap-acquisition's NatNet
+//! client against a NatNet 4.1 server written in Python from the SDK's packet description
+//! (tools/natnet-server/server.py), emg-acquisition's LSL inlet against a pylsl outlet.
+
+use crate::common;
+
+use std::io::{BufRead, BufReader, Read};
+use std::time::{Duration, Instant};
+
+use common::*;
+use ipc_types::services::MOCAP;
+use ipc_types::{mocap_valid, MocapFrame};
+use teleimp_runtime::{Context, Subscriber};
+
+const MOCAP_ACQ: &str = env!("CARGO_BIN_EXE_mocap-acquisition");
+const NATNET_SERVER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/natnet-server/server.py");
+
+/// Starts the Python NatNet server with `args`; returns it and its command port.
+fn natnet_server(prefix: &str, args: &[&str]) -> (Guard, u16) {
+    let mut all = vec![NATNET_SERVER, "--port", "0"];
+    all.extend_from_slice(args);
+    let mut g = spawn("python3", prefix, &all);
+    let mut line = String::new();
+    BufReader::new(g.child.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let port = line
+        .strip_prefix("listening ")
+        .and_then(|p| p.trim().parse().ok())
+        .unwrap_or_else(|| panic!("server said '{line}'"));
+    (g, port)
+}
+
+/// Waits for `g` to exit; its stdout and stderr.
+fn output(mut g: Guard, timeout: Duration) -> (String, String) {
+    let t0 = Instant::now();
+    while g.child.try_wait().unwrap().is_none() {
+        assert!(t0.elapsed() < timeout, "{} did not finish", g.name);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (mut out, mut err) = (String::new(), String::new());
+    g.child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    g.child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    (out, err)
+}
+
+/// The number just before `what` in the "stopped after" line.
+fn count_before(out: &str, what: &str) -> u64 {
+    let line = out
+        .lines()
+        .find(|l| l.contains("stopped after"))
+        .expect("a summary");
+    line.split(what)
+        .next()
+        .and_then(|head| head.rsplit([' ', '(', ',']).find(|s| !s.is_empty()))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count before '{what}' in '{line}'"))
+}
+
+/// Motive (Y up) to the robot base as the default registration means it, written out:
+/// x stays, Motive's y becomes z, its z becomes -y.
+fn y_up_to_z_up(p: [f64; 3]) -> [f64; 3] {
+    [p[0], -p[2], p[1]]
+}
+
+/// The rotation matrix of unit quaternion (x, y, z, w), normalised first, row-major.
+fn matrix(q: [f64; 4]) -> [[f64; 3]; 3] {
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let [x, y, z, w] = q.map(|v| v / n);
+    [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]
+}
+
+/// A logged frame as the robot base should see it: wrist pose (row-major 4x4), elbow,
+/// shoulder.
+fn expected(record: &serde_json::Value) -> ([f64; 16], [f64; 3], [f64; 3]) {
+    let v3 = |k: &str| -> [f64; 3] {
+        let a = record[k].as_array().unwrap();
+        std::array::from_fn(|i| a[i].as_f64().unwrap())
+    };
+    let q = record["q"].as_array().unwrap();
+    let r = matrix(std::array::from_fn(|i| q[i].as_f64().unwrap()));
+    // R_base = Rx(90°) R: row 0 stays, row 1 = -row 2, row 2 = row 1.
+    let rb = [r[0], r[2].map(|v| -v), r[1]];
+    let p = y_up_to_z_up(v3("p"));
+    let mut pose = [0.0; 16];
+    for i in 0..3 {
+        pose[i * 4..i * 4 + 3].copy_from_slice(&rb[i]);
+        pose[i * 4 + 3] = p[i];
+    }
+    pose[15] = 1.0;
+    (
+        pose,
+        y_up_to_z_up(v3("elbow")),
+        y_up_to_z_up(v3("shoulder")),
+    )
+}
+
+fn max_diff(f: &MocapFrame, e: &([f64; 16], [f64; 3], [f64; 3])) -> f64 {
+    let pairs = f
+        .wrist_pose
+        .iter()
+        .zip(&e.0)
+        .chain(f.elbow.iter().zip(&e.1))
+        .chain(f.shoulder.iter().zip(&e.2));
+    pairs.map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+}
+
+/// 30 s at 200 Hz from the Python server, with a scripted 0.5 s loss of the wrist body and
+/// two malformed datagrams every 100 frames: every tracked frame reaches sensors/mocap
+/// once, in order, equal to what was sent (mapped to the robot base) within 1e-6; the
+/// untracked ones are counted as dropouts and never published; the malformed ones are
+/// counted and the stream goes on; origin_ns is the frame's mid-exposure.
+#[test]
+fn natnet_frames_reach_sensors_mocap_as_sent() {
+    let prefix = unique_prefix("natnet");
+    let tmp = TempDir::new(&prefix);
+    let log = tmp.0.join("sent.jsonl");
+    let ctx =
+        Context::without_signal_handler(&format!("test-natnet-{}", std::process::id()), &prefix)
+            .unwrap();
+    let mocap: Subscriber<MocapFrame> = ctx.subscriber(&MOCAP).unwrap();
+    let (server, port) = natnet_server(
+        &prefix,
+        &[
+            "--seconds",
+            "30",
+            "--dropout",
+            "10:0.5",
+            "--garbage",
+            "100",
+            "--log",
+            log.to_str().unwrap(),
+        ],
+    );
+    let port = port.to_string();
+    let mut acq = spawn(
+        MOCAP_ACQ,
+        &prefix,
+        &[
+            "--source",
+            "natnet",
+            "--command-port",
+            &port,
+            "--elbow-marker",
+            "3:1",
+            "--shoulder-marker",
+            "3:2",
+        ],
+    );
+    let mut frames = Vec::new();
+    let mut server = Some(server);
+    let t0 = Instant::now();
+    let server_out = loop {
+        std::thread::sleep(Duration::from_millis(20));
+        mocap.receive_all(|f| frames.push(*f)).unwrap();
+        let ended = server.as_mut().unwrap().child.try_wait().unwrap().is_some();
+        if ended {
+            let out = output(server.take().unwrap(), Duration::from_secs(1));
+            std::thread::sleep(Duration::from_millis(200));
+            mocap.receive_all(|f| frames.push(*f)).unwrap();
+            break out;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the server did not finish"
+        );
+    };
+    assert!(acq
+        .stop(Duration::from_secs(5))
+        .is_some_and(|s| s.success()));
+    let (out, err) = output(acq, Duration::from_secs(1));
+    println!("{out}{err}{}", server_out.1);
+
+    let sent: Vec<serde_json::Value> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let tracked: Vec<&serde_json::Value> = sent
+        .iter()
+        .filter(|r| r["tracked"].as_bool().unwrap())
+        .collect();
+    let untracked = sent.len() - tracked.len();
+    assert!(sent.len() >= 5900, "{} frames sent in 30 s", sent.len());
+    assert_eq!(untracked, 100, "0.5 s at 200 Hz");
+    // The first frames may come before the model definitions name the wrist: at most a
+    // few, counted as dropouts too.
+    let first = tracked
+        .iter()
+        .position(|r| max_diff(&frames[0], &expected(r)) < 1e-6)
+        .expect("the first published frame is one that was sent");
+    assert!(first <= 3, "{first} frames before the wrist was known");
+    assert_eq!(
+        frames.len(),
+        tracked.len() - first,
+        "every tracked frame, once"
+    );
+    let worst = frames
+        .iter()
+        .zip(&tracked[first..])
+        .map(|(f, r)| max_diff(f, &expected(r)))
+        .fold(0.0, f64::max);
+    println!(
+        "{} frames published, worst difference {worst:.2e}",
+        frames.len()
+    );
+    assert!(worst < 1e-6, "{worst}");
+    let all = mocap_valid::WRIST | mocap_valid::ELBOW | mocap_valid::SHOULDER;
+    assert!(frames.iter().all(|f| f.valid_mask == all));
+    assert!(frames
+        .windows(2)
+        .all(|w| w[1].header.seq == w[0].header.seq + 1));
+    // The server and this host share CLOCK_MONOTONIC: origin_ns is the mid-exposure it
+    // logged, plus at most the least one-way delay the clock map absorbs.
+    let mut lag: Vec<i64> = frames
+        .iter()
+        .zip(&tracked[first..])
+        .map(|(f, r)| f.header.origin_ns as i64 - r["mid_ns"].as_i64().unwrap())
+        .collect();
+    lag.sort();
+    println!(
+        "origin_ns - mid-exposure: median {} us, max {} us",
+        lag[lag.len() / 2] / 1000,
+        lag[lag.len() - 1] / 1000
+    );
+    assert!(
+        lag[lag.len() / 2].abs() < 1_000_000,
+        "{:?}",
+        &lag[lag.len() / 2]
+    );
+    assert!(frames
+        .iter()
+        .all(|f| f.header.origin_ns <= f.header.stamp_ns));
+
+    assert_eq!(count_before(&out, "frames received"), sent.len() as u64);
+    assert_eq!(count_before(&out, "dropouts"), (untracked + first) as u64);
+    assert_eq!(count_before(&out, "gaps"), 0);
+    let garbage = sent.len() / 100 * 2;
+    assert_eq!(count_before(&out, "refused"), garbage as u64);
+    assert!(
+        err.contains("refused a frame") || err.contains("refused a"),
+        "{err}"
+    );
+    drop((mocap, ctx));
+    teleimp_runtime::release_domain(&teleimp_runtime::iceoryx_config(&prefix).unwrap()).unwrap();
+}
+
+/// A server of a bitstream version the client cannot decode, or without the wrist body:
+/// a clear message, nothing published, and the process keeps running until stopped.
+#[test]
+fn a_natnet_server_it_cannot_use_is_refused_and_the_process_keeps_running() {
+    for (args, needle) in [
+        (
+            vec!["--version", "9.0"],
+            "NatNet 9.0 is not a bitstream version",
+        ),
+        (
+            vec!["--body-name", "hand"],
+            "has no rigid body 'wrist' (it has: hand, table)",
+        ),
+    ] {
+        let prefix = unique_prefix("natbad");
+        let ctx = Context::without_signal_handler(
+            &format!("test-natbad-{}", std::process::id()),
+            &prefix,
+        )
+        .unwrap();
+        let mocap: Subscriber<MocapFrame> = ctx.subscriber(&MOCAP).unwrap();
+        let mut all = vec!["--seconds", "3"];
+        all.extend_from_slice(&args);
+        let (server, port) = natnet_server(&prefix, &all);
+        let port = port.to_string();
+        let mut acq = spawn(
+            MOCAP_ACQ,
+            &prefix,
+            &["--source", "natnet", "--command-port", &port],
+        );
+        std::thread::sleep(Duration::from_secs(2));
+        assert!(
+            acq.child.try_wait().unwrap().is_none(),
+            "it must keep running"
+        );
+        let mut n = 0;
+        mocap.receive_all(|_| n += 1).unwrap();
+        assert_eq!(n, 0, "nothing published");
+        assert!(acq
+            .stop(Duration::from_secs(5))
+            .is_some_and(|s| s.success()));
+        let (out, err) = output(acq, Duration::from_secs(1));
+        drop(output(server, Duration::from_secs(10)));
+        assert!(err.contains(needle), "{out}{err}");
+        drop((mocap, ctx));
+        teleimp_runtime::release_domain(&teleimp_runtime::iceoryx_config(&prefix).unwrap())
+            .unwrap();
+    }
+}
+
+/// Flags refused before anything starts: a remote server without --allow-remote, a bad
+/// marker id, a registration file with a bad value (file, key, reason).
+#[test]
+fn bad_natnet_flags_are_refused_before_start() {
+    let prefix = unique_prefix("natflags");
+    let tmp = TempDir::new(&prefix);
+    let reg = tmp.0.join("reg.toml");
+    std::fs::write(
+        &reg,
+        "[registration]\nrotation_rpy = [0.0, 0.0, 0.0]\ntranslation = [0.0, 500.0, 0.0]\n",
+    )
+    .unwrap();
+    let reg = reg.to_str().unwrap().to_string();
+    for (args, needle) in [
+        (vec!["--server", "192.0.2.7"], "not a loopback address"),
+        (vec!["--elbow-marker", "3"], "expected MODEL:MARKER"),
+        (vec!["--elbow-marker", "3:70000"], "marker id"),
+        (
+            vec!["--registration", reg.as_str()],
+            "registration.translation",
+        ),
+    ] {
+        let mut all = vec!["--source", "natnet"];
+        all.extend_from_slice(&args);
+        let g = spawn(MOCAP_ACQ, &prefix, &all);
+        let (out, err) = output(g, Duration::from_secs(10));
+        assert!(err.contains(needle), "{args:?}: {out}{err}");
+    }
+    assert!(leftover_iceoryx_files(&prefix).is_empty());
+}
