@@ -20,25 +20,15 @@ use teleimp_runtime::clock::{graph_epoch_ns, SampleClock};
 use teleimp_runtime::node::{Error, Node};
 use teleimp_runtime::{Context, ProcessArgs, Publisher, ReplayArgs};
 
-/// The flags of a stream that is simulated or replayed (`--source sim|replay`).
+/// The flags every sensing process has for its simulated and replayed sources (each
+/// process has its own `--source`, with its device).
 #[derive(Debug, clap::Args)]
-pub struct SimOrReplay {
-    /// Where the samples come from.
-    #[arg(long, value_enum, default_value_t = Kind::Sim)]
-    pub source: Kind,
+pub struct SimAndReplay {
     /// sim: seed of the simulated operator (the same for every sensing process of a graph).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     #[command(flatten)]
     pub replay: ReplayArgs,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Kind {
-    /// The simulated operator.
-    Sim,
-    /// A CSV file or an MCAP recording (--file).
-    Replay,
 }
 
 /// What a source has for one sample time.

@@ -8,25 +8,55 @@
 //! - `replay`: a CSV file of raw EMG of the layout teleimp_replay::EMG, or the sensors/emg
 //!   channel of an MCAP recording (`.mcap`, `teleimp record`), resampled to 2 kHz
 //!   by linear interpolation (a file at another rate is converted, with no anti-alias
-//!   filter: keep files at 2 kHz or more).
+//!   filter: keep files at 2 kHz or more);
+//! - `lsl`: an amplifier's Lab Streaming Layer outlet (lsl.rs), every sample published
+//!   once, as it arrives; heartbeat counters ipc_types::EmgCounters.
 
 // The driver serves all three sensing processes; this one leaves parts of it unused (a
 // network source's stale periods and clock start, ft-acquisition's).
 #[allow(dead_code)]
 #[path = "../common/acquisition.rs"]
 mod acquisition;
+mod lsl;
 
-use acquisition::{Acquisition, ClockStart, Kind, Next, OpenSource, Opened, SimOrReplay, Source};
+use std::time::Duration;
+
+use acquisition::{
+    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+};
 use ipc_types::services::{ServiceSpec, EMG};
 use ipc_types::{EmgCounters, EmgSample, N_EMG};
+use lsl::{LslArgs, LslSource};
 use teleimp_replay::Cursor;
 use teleimp_runtime::node::{self, Error};
 use teleimp_sim::operator::{EmgGenerator, Operator};
+
+#[derive(Debug, clap::Args)]
+struct Args {
+    /// Where the samples come from.
+    #[arg(long, value_enum, default_value_t = Kind::Sim)]
+    source: Kind,
+    #[command(flatten)]
+    stream: SimAndReplay,
+    #[command(flatten)]
+    lsl: LslArgs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Kind {
+    /// The simulated operator.
+    Sim,
+    /// A CSV file or an MCAP recording (--file).
+    Replay,
+    /// An amplifier's Lab Streaming Layer outlet.
+    Lsl,
+}
 
 /// The samples' source.
 enum Emg {
     Sim(Box<(Operator, EmgGenerator)>),
     Replay(Cursor<N_EMG>),
+    Lsl(Box<LslSource>),
 }
 
 impl Source for Emg {
@@ -41,6 +71,28 @@ impl Source for Emg {
         match self {
             Emg::Sim(_) => ClockStart::GraphEpoch,
             Emg::Replay(_) => ClockStart::Now,
+            Emg::Lsl(_) => ClockStart::Device,
+        }
+    }
+
+    fn receive(
+        &mut self,
+        max: Duration,
+        out: &mut Vec<(EmgSample, Option<u64>)>,
+    ) -> Result<(), Error> {
+        match self {
+            Emg::Lsl(l) => l.receive(max, out),
+            _ => {
+                std::thread::sleep(max);
+                Ok(())
+            }
+        }
+    }
+
+    fn stats(&self) -> SourceStats {
+        match self {
+            Emg::Lsl(l) => l.stats(),
+            _ => SourceStats::default(),
         }
     }
 
@@ -58,6 +110,7 @@ impl Source for Emg {
                 Some(s) => s,
                 None => return Next::End,
             },
+            Emg::Lsl(_) => return Next::Stale,
         };
         Next::Sample {
             value: EmgSample {
@@ -78,29 +131,40 @@ impl Source for Emg {
 
 impl OpenSource for Emg {
     const NAME: &'static str = "emg-acquisition";
-    type Args = SimOrReplay;
+    type Args = Args;
 
-    fn open(args: SimOrReplay) -> Result<Opened<Self>, Error> {
+    fn open(args: Args) -> Result<Opened<Self>, Error> {
         let (source, describe) = match args.source {
             Kind::Sim => (
                 Emg::Sim(Box::new((
-                    Operator::new(args.seed),
-                    EmgGenerator::new(args.seed),
+                    Operator::new(args.stream.seed),
+                    EmgGenerator::new(args.stream.seed),
                 ))),
-                format!("simulated operator (seed {})", args.seed),
+                format!("simulated operator (seed {})", args.stream.seed),
             ),
             Kind::Replay => {
-                let file = args.replay.file()?;
+                let file = args.stream.replay.file()?;
                 let table =
                     teleimp_replay::open(file, &teleimp_replay::EMG, &EMG, |s: &EmgSample| s.raw)?;
                 let describe = format!("replaying {}", table.summary());
                 (Emg::Replay(Cursor::new(table)), describe)
             }
+            Kind::Lsl => {
+                let source = LslSource::open(&args.lsl)?;
+                if !source.clock_matches() {
+                    eprintln!(
+                        "emg-acquisition: liblsl's clock is not CLOCK_MONOTONIC here: origin_ns \
+                         is off by the difference"
+                    );
+                }
+                let describe = source.describe.clone();
+                (Emg::Lsl(Box::new(source)), describe)
+            }
         };
         Ok(Opened {
             source,
             describe,
-            repeat: args.replay.repeat,
+            repeat: args.stream.replay.repeat,
         })
     }
 }

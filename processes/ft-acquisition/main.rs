@@ -8,19 +8,21 @@
 //! - `replay`: a CSV file of the layout teleimp_replay::FT or the sensors/ft channel of an
 //!   MCAP recording (`.mcap`), resampled to 200 Hz linearly (teleimp_replay::ft).
 
-// The driver serves all three sensing processes; this one leaves SimOrReplay unused.
+// The driver serves all three sensing processes; this one leaves parts of it unused.
 #[allow(dead_code)]
 #[path = "../common/acquisition.rs"]
 mod acquisition;
 mod netft;
 
-use acquisition::{Acquisition, ClockStart, Next, OpenSource, Opened, Source, SourceStats};
+use acquisition::{
+    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+};
 use ipc_types::services::{ServiceSpec, FT};
 use ipc_types::{FtCounters, Wrench};
 use netft::{Netft, NetftArgs};
 use teleimp_replay::{ft, Cursor};
 use teleimp_runtime::node::{self, Error};
-use teleimp_runtime::{Context, ReplayArgs};
+use teleimp_runtime::Context;
 use teleimp_sim::operator::HandForce;
 
 #[derive(Debug, clap::Args)]
@@ -30,11 +32,8 @@ struct Args {
     source: Kind,
     #[command(flatten)]
     netft: NetftArgs,
-    /// sim: seed of the simulated operator (the same as emg-acquisition's).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
     #[command(flatten)]
-    replay: ReplayArgs,
+    stream: SimAndReplay,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -116,11 +115,14 @@ impl OpenSource for Ft {
     fn open(args: Args) -> Result<Opened<Self>, Error> {
         let (source, describe) = match args.source {
             Kind::Sim => (
-                Ft::Sim(Box::new(HandForce::new(args.seed))),
-                format!("simulated operator's hand force (seed {})", args.seed),
+                Ft::Sim(Box::new(HandForce::new(args.stream.seed))),
+                format!(
+                    "simulated operator's hand force (seed {})",
+                    args.stream.seed
+                ),
             ),
             Kind::Replay => {
-                let table = ft::open(args.replay.file()?)?;
+                let table = ft::open(args.stream.replay.file()?)?;
                 let describe = format!("replaying {}", table.summary());
                 (Ft::Replay(Cursor::new(table)), describe)
             }
@@ -130,7 +132,7 @@ impl OpenSource for Ft {
         Ok(Opened {
             source,
             describe,
-            repeat: args.replay.repeat,
+            repeat: args.stream.replay.repeat,
         })
     }
 

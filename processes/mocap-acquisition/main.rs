@@ -23,14 +23,16 @@ use std::path::PathBuf;
 
 use std::time::Duration;
 
-use acquisition::{Acquisition, ClockStart, Next, OpenSource, Opened, Source, SourceStats};
+use acquisition::{
+    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+};
 use ipc_types::services::{ServiceSpec, MOCAP};
 use ipc_types::{MocapCounters, MocapFrame};
 use natnet::{Natnet, NatnetArgs};
 use teleimp_replay::{mocap, Cursor};
 use teleimp_runtime::config;
 use teleimp_runtime::node::{self, Error};
-use teleimp_runtime::{Context, ReplayArgs};
+use teleimp_runtime::Context;
 use teleimp_sim::arm::{ArmConfig, ArmTask, MocapGenerator};
 use teleimp_sim::Scenario;
 
@@ -39,11 +41,8 @@ struct Args {
     /// Where the frames come from.
     #[arg(long, value_enum, default_value_t = Kind::Sim)]
     source: Kind,
-    /// sim: seed of the simulated operator (the same for every sensing process of a graph).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
     #[command(flatten)]
-    replay: ReplayArgs,
+    stream: SimAndReplay,
     #[command(flatten)]
     natnet: NatnetArgs,
     /// sim: the scenario (hole depth); the built-in peg-in-hole scenario without it.
@@ -152,14 +151,14 @@ impl OpenSource for Mocap {
                     .into());
                 }
                 let task = ArmTask::for_scenario(&scenario, args.start_height);
-                let generator = MocapGenerator::new(args.seed, ArmConfig::default(), task);
+                let generator = MocapGenerator::new(args.stream.seed, ArmConfig::default(), task);
                 (
                     Mocap::Sim(Box::new(generator)),
-                    format!("simulated arm (seed {})", args.seed),
+                    format!("simulated arm (seed {})", args.stream.seed),
                 )
             }
             Kind::Replay => {
-                let file = args.replay.file()?;
+                let file = args.stream.replay.file()?;
                 let table =
                     teleimp_replay::open(file, &teleimp_replay::MOCAP, &MOCAP, mocap::row_of)?;
                 mocap::check_table(&table)?;
@@ -177,7 +176,7 @@ impl OpenSource for Mocap {
         Ok(Opened {
             source,
             describe,
-            repeat: args.replay.repeat,
+            repeat: args.stream.replay.repeat,
         })
     }
 

@@ -5,14 +5,19 @@
 use crate::common;
 
 use std::io::{BufRead, BufReader, Read};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
-use ipc_types::services::MOCAP;
-use ipc_types::{mocap_valid, MocapFrame};
+use ipc_types::services::{EMG, MOCAP, STIFFNESS};
+use ipc_types::{mocap_valid, EmgSample, MocapFrame, StiffnessEstimate, N_EMG};
 use teleimp_runtime::{Context, Subscriber};
 
 const MOCAP_ACQ: &str = env!("CARGO_BIN_EXE_mocap-acquisition");
+const EMG_ACQ: &str = env!("CARGO_BIN_EXE_emg-acquisition");
+const ESTIMATOR: &str = env!("CARGO_BIN_EXE_stiffness-estimator");
+const LSL_OUTLET: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/lsl-peer/outlet.sh");
+const LIBLSL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/lsl-peer/liblsl.sh");
 const NATNET_SERVER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/natnet-server/server.py");
 
 /// Starts the Python NatNet server with `args`; returns it and its command port.
@@ -348,6 +353,277 @@ fn bad_natnet_flags_are_refused_before_start() {
         let g = spawn(MOCAP_ACQ, &prefix, &all);
         let (out, err) = output(g, Duration::from_secs(10));
         assert!(err.contains(needle), "{args:?}: {out}{err}");
+    }
+    assert!(leftover_iceoryx_files(&prefix).is_empty());
+}
+
+/// The liblsl of pylsl's wheel (tools/lsl-peer makes its venv on first use).
+fn liblsl() -> String {
+    let out = std::process::Command::new(LIBLSL).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap().trim().to_string()
+}
+
+/// A loopback-only LSL configuration in `dir` with the test's own session, so that
+/// parallel tests never see each other's streams.
+fn lsl_config(dir: &std::path::Path, session: &str) -> String {
+    let path = dir.join("lsl_api.cfg");
+    std::fs::write(
+        &path,
+        format!(
+            "[ports]\nIPv6 = disable\n[multicast]\nResolveScope = machine\n[lab]\n\
+             KnownPeers = {{127.0.0.1}}\nSessionID = {session}\n"
+        ),
+    )
+    .unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+/// `seconds` of the simulated operator's raw EMG at 2 kHz (the scripted peg-in-hole task),
+/// as teleimp_replay's CSV, every value in its shortest exact decimal form.
+fn write_emg(path: &std::path::Path, seconds: f64, seed: u64) -> Vec<[f64; N_EMG]> {
+    use teleimp_sim::operator::{EmgGenerator, Operator};
+    let operator = Operator::new(seed);
+    let mut generator = EmgGenerator::new(seed);
+    let mut text = teleimp_replay::EMG.header() + "\n";
+    let mut rows = Vec::new();
+    for k in 0..(seconds * 2000.0) as usize {
+        let t = k as f64 / 2000.0;
+        let (c, f) = Operator::script(t);
+        let raw = generator.sample(&operator.activations(c, f), &operator.mvc);
+        text.push_str(&format!("{t:?}"));
+        for v in raw {
+            text.push_str(&format!(",{v:?}"));
+        }
+        text.push('\n');
+        rows.push(raw);
+    }
+    std::fs::write(path, text).unwrap();
+    rows
+}
+
+/// 60 s of a recorded 8-channel EMG file at 2 kHz from a pylsl outlet: every sample reaches
+/// sensors/emg once, in order, with the same values; stiffness-estimator's K_h from it
+/// equals `teleimp estimate` on the same file to 1e-9; origin_ns follows the outlet's
+/// timestamps.
+#[test]
+fn lsl_emg_reaches_the_estimator_as_sent() {
+    let prefix = unique_prefix("lsl");
+    let tmp = TempDir::new(&prefix);
+    let file = tmp.0.join("emg.csv");
+    let seed = 3;
+    let rows = write_emg(&file, 60.0, seed);
+    let config = lsl_config(&tmp.0, &prefix);
+    let lib = liblsl();
+    let offline = tmp.0.join("offline.csv");
+    let seed_arg = seed.to_string();
+    let out = run_teleimp(&[
+        "estimate",
+        "--emg",
+        file.to_str().unwrap(),
+        "--rate",
+        "2000",
+        "--operator-seed",
+        &seed_arg,
+        "--out",
+        offline.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{out:?}");
+
+    let ctx = Context::without_signal_handler(&format!("test-lsl-{}", std::process::id()), &prefix)
+        .unwrap();
+    let emg: Subscriber<EmgSample> = ctx.subscriber(&EMG).unwrap();
+    let stiffness: Subscriber<StiffnessEstimate> = ctx.subscriber(&STIFFNESS).unwrap();
+    let mut estimator = spawn(ESTIMATOR, &prefix, &["--operator-seed", &seed_arg]);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut outlet = Command::new(LSL_OUTLET)
+        .args(["--file", file.to_str().unwrap(), "--name", "TestEMG"])
+        .env("LSLAPICFG", &config)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut outlet_out = BufReader::new(outlet.stdout.take().unwrap());
+    let mut line = String::new();
+    outlet_out.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "waiting");
+    let mut acq = spawn(
+        EMG_ACQ,
+        &prefix,
+        &[
+            "--source",
+            "lsl",
+            "--stream",
+            "TestEMG",
+            "--liblsl",
+            &lib,
+            "--lsl-config",
+            &config,
+        ],
+    );
+    let (mut samples, mut estimates) = (Vec::new(), Vec::new());
+    let t0 = Instant::now();
+    let summary = loop {
+        std::thread::sleep(Duration::from_millis(20));
+        emg.receive_all(|s| samples.push(*s)).unwrap();
+        stiffness.receive_all(|e| estimates.push(*e)).unwrap();
+        if outlet.try_wait().unwrap().is_some() {
+            std::thread::sleep(Duration::from_millis(300));
+            emg.receive_all(|s| samples.push(*s)).unwrap();
+            stiffness.receive_all(|e| estimates.push(*e)).unwrap();
+            let mut rest = String::new();
+            outlet_out.read_to_string(&mut rest).unwrap();
+            break rest;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "the outlet did not finish"
+        );
+    };
+    assert!(acq
+        .stop(Duration::from_secs(5))
+        .is_some_and(|s| s.success()));
+    assert!(estimator
+        .stop(Duration::from_secs(5))
+        .is_some_and(|s| s.success()));
+    let (out, err) = output(acq, Duration::from_secs(1));
+    println!("outlet: {summary}{out}");
+    assert!(
+        summary.contains(&format!("\"samples\": {}", rows.len())),
+        "{summary}"
+    );
+
+    // Every sample once, in order, the same values (bit for bit).
+    assert_eq!(samples.len(), rows.len(), "{out}{err}");
+    assert!(
+        samples.iter().zip(&rows).all(|(s, r)| s.raw == *r),
+        "values differ"
+    );
+    assert!(samples
+        .windows(2)
+        .all(|w| w[1].header.seq == w[0].header.seq + 1));
+    assert_eq!(count_before(&out, "gaps"), 0);
+    assert_eq!(count_before(&out, "reordered"), 0);
+    assert_eq!(count_before(&out, "refused"), 0);
+    // origin_ns: the outlet's timestamps, 500 us apart, on this host's clock.
+    let o0 = samples[0].header.origin_ns as f64;
+    let drift = samples
+        .iter()
+        .enumerate()
+        .map(|(k, s)| (s.header.origin_ns as f64 - o0 - k as f64 * 500_000.0).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "origin_ns off the 2 kHz grid by at most {:.1} us",
+        drift / 1000.0
+    );
+    assert!(drift < 200_000.0, "{drift} ns");
+
+    // K_h: the estimate of seq s ends on EMG sample 2 s + 1 (its first is seq 0).
+    let first_seq = samples[0].header.seq;
+    let text = std::fs::read_to_string(&offline).unwrap();
+    let k_h: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let cols: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            cols[cols.len() - 36..].to_vec()
+        })
+        .collect();
+    assert_eq!(k_h.len(), rows.len());
+    let mut worst = 0.0f64;
+    for e in &estimates {
+        let n = (2 * e.header.seq + 1 - first_seq) as usize;
+        for (a, b) in e.k_h.iter().zip(&k_h[n]) {
+            worst = worst.max((a - b).abs() / b.abs().max(1.0));
+        }
+    }
+    println!(
+        "{} estimates, largest relative K_h difference {worst:.2e}",
+        estimates.len()
+    );
+    assert_eq!(estimates.len(), rows.len() / 2);
+    assert!(worst < 1e-9, "{worst}");
+    drop((emg, stiffness, ctx));
+    teleimp_runtime::release_domain(&teleimp_runtime::iceoryx_config(&prefix).unwrap()).unwrap();
+}
+
+/// An outlet with the wrong channel count or rate, a stream that is not there, a file
+/// that is not liblsl: refused with what was found, before the process joins the graph.
+#[test]
+fn an_lsl_stream_it_cannot_use_is_refused_before_start() {
+    let prefix = unique_prefix("lslbad");
+    let tmp = TempDir::new(&prefix);
+    let file = tmp.0.join("emg.csv");
+    write_emg(&file, 1.0, 1);
+    let config = lsl_config(&tmp.0, &prefix);
+    let lib = liblsl();
+    for (outlet_args, acq_args, needle) in [
+        (
+            vec!["--channels", "6"],
+            vec![],
+            "has 6 channels, sensors/emg takes 8",
+        ),
+        (vec!["--rate", "1000"], vec![], "is at 1000 Hz nominal"),
+        (
+            vec!["--channels", "6"],
+            vec!["--channels", "1,2,3,4,5,6,7,9"],
+            "--channels: 7: LSL stream 'TestEMG' has 6 channels",
+        ),
+        (
+            vec![],
+            vec!["--stream", "Nobody"],
+            "no LSL stream of name 'Nobody'",
+        ),
+        (
+            vec![],
+            vec!["--liblsl", "/etc/hostname"],
+            "cannot load liblsl from /etc/hostname",
+        ),
+    ] {
+        let mut o = vec![
+            "--file",
+            file.to_str().unwrap(),
+            "--wait",
+            "5",
+            "--type",
+            "EMG",
+        ];
+        o.extend_from_slice(&outlet_args);
+        let mut outlet = Command::new(LSL_OUTLET)
+            .args(&o)
+            .env("LSLAPICFG", &config)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(outlet.stdout.as_mut().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let mut a = vec![
+            "--source",
+            "lsl",
+            "--lsl-config",
+            &config,
+            "--resolve-timeout",
+            "1",
+        ];
+        if !acq_args.contains(&"--liblsl") {
+            a.extend_from_slice(&["--liblsl", &lib]);
+        }
+        a.extend_from_slice(&acq_args);
+        let g = spawn(EMG_ACQ, &prefix, &a);
+        let (out, err) = output(g, Duration::from_secs(20));
+        let _ = outlet.kill();
+        let _ = outlet.wait();
+        assert!(
+            err.contains(needle),
+            "{outlet_args:?} {acq_args:?}: {out}{err}"
+        );
     }
     assert!(leftover_iceoryx_files(&prefix).is_empty());
 }
