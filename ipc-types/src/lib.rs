@@ -662,6 +662,18 @@ heartbeat_counters! {
         restarts,
     }
 
+    /// `teleimp viz`'s counters.
+    VizCounters = 12 {
+        /// Samples taken from the graph's services.
+        received,
+        /// Samples forwarded to the WebSocket clients (after decimation).
+        forwarded,
+        /// Clients connected now.
+        clients,
+        /// Scene updates (frames, ellipsoids, force arrow) sent.
+        scenes,
+    }
+
     /// emg-acquisition's counters: the acquisition counters, then the LSL source's.
     EmgCounters = 11 {
         samples,

@@ -26,3 +26,4 @@ mod solvers_live;
 mod supervisor_critical;
 mod supervisor_health;
 mod supervisor_lock;
+mod viz_live;

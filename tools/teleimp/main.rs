@@ -16,6 +16,7 @@ mod progress;
 mod record;
 mod replay;
 mod status;
+mod viz;
 
 use teleimp_supervisor::graph;
 
@@ -143,6 +144,11 @@ enum Cmd {
     /// Publish a recording's samples on their services with the original pacing (or
     /// faster), e.g. recorded EMG into a fresh graph's stiffness-estimator.
     Replay(replay::ReplayArgs),
+    /// Serve the running graph to Foxglove (or Lichtblick) over its WebSocket protocol on
+    /// 127.0.0.1: every service with the recorder's schemas, decimated (default 100 Hz),
+    /// plus the arm's frames, the stiffness ellipsoids and the force arrow. Layout:
+    /// tools/foxglove/teleimp-layout.json.
+    Viz(viz::VizArgs),
 }
 
 /// Runs `f` with a short-lived node of the CLI in the graph `prefix`, then, with that node
@@ -215,6 +221,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         } => latency::ping_pong(&cli.prefix, role, seconds, rt_priority),
         Cmd::Model(args) => model::model(args),
         Cmd::Record(args) => record::run(args, &cli.prefix),
+        Cmd::Viz(args) => viz::run(args, &cli.prefix),
         Cmd::Replay(args) => replay::run(args, &cli.prefix),
     }
 }
