@@ -168,6 +168,14 @@ impl<Req: Message, Resp: Message> Client<Req, Resp> {
                 return Ok(*response.payload());
             }
             if !pending.is_connected() {
+                // The server answers and then drops the request: between the receive above
+                // and this check it may have done both, so look once more for the answer.
+                if let Some(response) = pending
+                    .receive()
+                    .map_err(err(format!("cannot receive a response on '{full}'")))?
+                {
+                    return Ok(*response.payload());
+                }
                 return Err(IceoryxError(format!(
                     "the server on '{full}' went away before it answered"
                 )));
