@@ -9,6 +9,8 @@
   - masses, centres of mass and box-approximation inertias: the model used by the paper's lab
     (the CentroEPiaggio kuka-lwr description), as tabulated in ROBOT.md;
   - limits: KUKA's LWR 4+ specification (position, velocity, torque) as tabulated in ROBOT.md.
+  - visuals: a cylinder per link from its origin to the next joint's (for viewers such as
+    Foxglove's URDF layer; no effect on the model, which reads only the inertials).
   No third-party URDF file was copied. The payload (peg, F/T sensor) is not part of this file:
   it is configured in software (default 1.0 kg at 0.06 m along the flange z axis).
 -->
@@ -20,6 +22,11 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
   </joint>
   <link name="lwr_base_link">
+    <visual>
+      <origin xyz="0 0 0.055" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.07" length="0.11"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 0 0.055" rpy="0 0 0"/>
       <mass value="2.0"/>
@@ -34,6 +41,11 @@
     <limit lower="-2.9670597284" upper="2.9670597284" effort="176" velocity="1.9198621772"/>
   </joint>
   <link name="lwr_1_link">
+    <visual>
+      <origin xyz="0 0 0.10025" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2005"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 -0.06 0.13" rpy="0 0 0"/>
       <mass value="2.35"/>
@@ -48,6 +60,11 @@
     <limit lower="-2.0943951024" upper="2.0943951024" effort="176" velocity="1.9198621772"/>
   </joint>
   <link name="lwr_2_link">
+    <visual>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 0.06 0.07" rpy="0 0 0"/>
       <mass value="2.35"/>
@@ -62,6 +79,11 @@
     <limit lower="-2.9670597284" upper="2.9670597284" effort="100" velocity="2.2340214426"/>
   </joint>
   <link name="lwr_3_link">
+    <visual>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 0.06 0.13" rpy="0 0 0"/>
       <mass value="2.35"/>
@@ -76,6 +98,11 @@
     <limit lower="-2.0943951024" upper="2.0943951024" effort="100" velocity="2.2340214426"/>
   </joint>
   <link name="lwr_4_link">
+    <visual>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 -0.06 0.07" rpy="0 0 0"/>
       <mass value="2.35"/>
@@ -90,6 +117,11 @@
     <limit lower="-2.9670597284" upper="2.9670597284" effort="100" velocity="3.5604716741"/>
   </joint>
   <link name="lwr_5_link">
+    <visual>
+      <origin xyz="0 0 0.095" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.19"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 0 0.124" rpy="0 0 0"/>
       <mass value="2.35"/>
@@ -104,6 +136,11 @@
     <limit lower="-2.0943951024" upper="2.0943951024" effort="38" velocity="3.2114058237"/>
   </joint>
   <link name="lwr_6_link">
+    <visual>
+      <origin xyz="0 0 0.039" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.05" length="0.078"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 0 0.0625" rpy="0 0 0"/>
       <mass value="1.1"/>
@@ -118,6 +155,11 @@
     <limit lower="-2.9670597284" upper="2.9670597284" effort="38" velocity="3.2114058237"/>
   </joint>
   <link name="lwr_7_link">
+    <visual>
+      <origin xyz="0 0 0.01" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.04" length="0.02"/></geometry>
+      <material name="lwr_orange"><color rgba="1.0 0.5 0.0 1.0"/></material>
+    </visual>
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.25"/>

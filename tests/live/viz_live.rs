@@ -1,7 +1,7 @@
 //! `teleimp viz` with the full graph, against a Foxglove WebSocket client written in Python
 //! from the protocol's specification (tools/foxglove/client.py, decoding with
 //! mcap-ros2-support): the decimated messages of three channels decode to the samples on
-//! iceoryx2, and a client sending garbage breaks nothing.
+//! iceoryx2, and a client sending garbage or hanging breaks nothing.
 
 use crate::common;
 
@@ -56,10 +56,12 @@ enum Sample3 {
 
 /// 30 s of the full graph with viz: a client subscribed to robot/state, sensors/mocap and
 /// estimator/stiffness decodes >= 95 % of the 100 Hz decimation of each (3000 in 30 s),
-/// every decoded value equal to the iceoryx2 sample of the same seq; a second client
-/// sends garbage meanwhile.
+/// every decoded value equal to the iceoryx2 sample of the same seq; meanwhile a second
+/// client sends garbage and a third subscribes to everything and hangs for 25 s.
 #[test]
 fn foxglove_clients_see_the_graphs_samples() {
+    // A full graph with the robot loop's scheduling: one such graph at a time.
+    let _exclusive = fri_loop_exclusive();
     let prefix = unique_prefix("viz");
     let tmp = TempDir::new(&prefix);
     let port = free_tcp_port();
@@ -102,6 +104,12 @@ fn foxglove_clients_see_the_graphs_samples() {
             "--garbage",
         ])
         .output_async();
+    // A client that subscribes to every channel and then hangs, reading nothing.
+    let all = "robot/state,robot/command,sensors/emg,sensors/mocap,estimator/stiffness,\
+               solver/min_effort,solver/cms_cds,trace/loop,trace/robot,/tf,/teleimp/scene";
+    let mut stalled = Command::new(CLIENT)
+        .args(["--url", &url, "--topics", all, "--seconds", "25", "--stall"])
+        .output_async();
     let mut seen: HashMap<(&str, u64), Sample3> = HashMap::new();
     let client_out = loop {
         std::thread::sleep(Duration::from_millis(20));
@@ -131,6 +139,8 @@ fn foxglove_clients_see_the_graphs_samples() {
         }
     };
     let garbage_out = garbage.wait();
+    let stalled_out = stalled.wait();
+    assert!(stalled_out.1, "{}{}", stalled_out.0, stalled_out.2);
     let lines = sup_down(&prefix, sup);
     println!(
         "client: {}\ngarbage client: {}",

@@ -14,9 +14,11 @@ the header's seq and every top-level field other than the header (arrays as list
 floats as exact decimal strings).
 
 With --garbage it first sends what a broken client might: text that is not JSON, JSON of
-an unknown op, a subscription to a channel that does not exist, binary junk.
+an unknown op, a subscription to a channel that does not exist, binary junk. With --stall
+it subscribes and then stops reading for --seconds (a client that hangs: its socket
+buffers fill), and leaves without a close.
 
-Usage: client.py --url URL --topics T1,T2 [--seconds 30] [--out FILE] [--garbage]
+Usage: client.py --url URL --topics T1,T2 [--seconds 30] [--out FILE] [--garbage] [--stall]
 Prints a JSON summary (messages per topic, channels advertised) at the end.
 """
 
@@ -89,6 +91,11 @@ async def run(a):
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": wanted}))
                     if deadline is None and len(subscriptions) == len(topics):
                         deadline = time.monotonic() + a.seconds
+                        if a.stall:
+                            time.sleep(a.seconds)  # blocks the event loop: nothing is read
+                            print(json.dumps({"stalled_s": a.seconds}), flush=True)
+                            import os
+                            os._exit(0)
                 continue
             if message[0] != 0x01:
                 continue
@@ -117,6 +124,7 @@ def main():
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--out", default=None)
     ap.add_argument("--garbage", action="store_true")
+    ap.add_argument("--stall", action="store_true")
     asyncio.run(run(ap.parse_args()))
 
 

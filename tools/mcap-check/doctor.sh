@@ -8,8 +8,6 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 venv="${MCAP_DOCTOR_VENV:-$here/.venv-doctor}"
-if [ ! -x "$venv/bin/pymcap-cli" ]; then
-    python3 -m venv "$venv"
-    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "pymcap-cli==0.34.0"
-fi
-exec "$venv/bin/python" "$here/doctor.py" "$venv/bin/pymcap-cli" "$@"
+. "$here/../pyenv.sh"
+make_venv "$venv" pymcap_cli "pymcap-cli==0.34.0"
+exec "$python" "$here/doctor.py" "$venv/bin/pymcap-cli" "$@"

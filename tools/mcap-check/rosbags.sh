@@ -9,9 +9,6 @@
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-venv="${ROSBAGS_VENV:-$here/.venv-rosbags}"
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import rosbags" 2>/dev/null; then
-    python3 -m venv "$venv"
-    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "rosbags==0.11.9"
-fi
-exec "$venv/bin/python" "$here/rosbags_check.py" "$@"
+. "$here/../pyenv.sh"
+make_venv "${ROSBAGS_VENV:-$here/.venv-rosbags}" rosbags "rosbags==0.11.9"
+exec "$python" "$here/rosbags_check.py" "$@"
