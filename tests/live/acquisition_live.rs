@@ -18,31 +18,6 @@ const MOCAP_ACQ: &str = env!("CARGO_BIN_EXE_mocap-acquisition");
 const EMG_ACQ: &str = env!("CARGO_BIN_EXE_emg-acquisition");
 const FT_ACQ: &str = env!("CARGO_BIN_EXE_ft-acquisition");
 
-/// Waits for the process to exit; returns (success, stdout, stderr).
-fn finish(mut g: Guard, timeout: Duration) -> (bool, String, String) {
-    let t0 = Instant::now();
-    while g.child.try_wait().unwrap().is_none() {
-        assert!(t0.elapsed() < timeout, "{} did not finish", g.name);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let mut out = String::new();
-    let mut err = String::new();
-    use std::io::Read;
-    g.child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_string(&mut out)
-        .unwrap();
-    g.child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    (g.child.wait().unwrap().success(), out, err)
-}
-
 /// A 100 Hz mocap file of 1 s: the wrist moves along x at 0.1 m/s and turns about z at
 /// 0.5 rad/s; the elbow is not seen in row 50.
 fn write_mocap(path: &Path) {
@@ -299,19 +274,6 @@ fn the_simulated_arm_streams_200_hz_with_dropouts() {
     drop((mocap, ctx));
     teleimp_runtime::release_domain(&teleimp_runtime::iceoryx_config(&prefix).unwrap()).unwrap();
     assert!(leftover_iceoryx_files(&prefix).is_empty());
-}
-
-/// The number printed just before `what` in the process's "stopped after" line.
-fn count_before(out: &str, what: &str) -> u64 {
-    let line = out
-        .lines()
-        .find(|l| l.contains("stopped after"))
-        .expect("a 'stopped after' line");
-    line.split(what)
-        .next()
-        .and_then(|head| head.rsplit([' ', '(']).next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no count before '{what}' in '{line}'"))
 }
 
 #[test]

@@ -36,42 +36,6 @@ fn natnet_server(prefix: &str, args: &[&str]) -> (Guard, u16) {
     (g, port)
 }
 
-/// Waits for `g` to exit; its stdout and stderr.
-fn output(mut g: Guard, timeout: Duration) -> (String, String) {
-    let t0 = Instant::now();
-    while g.child.try_wait().unwrap().is_none() {
-        assert!(t0.elapsed() < timeout, "{} did not finish", g.name);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let (mut out, mut err) = (String::new(), String::new());
-    g.child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_string(&mut out)
-        .unwrap();
-    g.child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    (out, err)
-}
-
-/// The number just before `what` in the "stopped after" line.
-fn count_before(out: &str, what: &str) -> u64 {
-    let line = out
-        .lines()
-        .find(|l| l.contains("stopped after"))
-        .expect("a summary");
-    line.split(what)
-        .next()
-        .and_then(|head| head.rsplit([' ', '(', ',']).find(|s| !s.is_empty()))
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no count before '{what}' in '{line}'"))
-}
-
 /// Motive (Y up) to the robot base as the default registration means it, written out:
 /// x stays, Motive's y becomes z, its z becomes -y.
 fn y_up_to_z_up(p: [f64; 3]) -> [f64; 3] {
@@ -186,10 +150,10 @@ fn natnet_frames_reach_sensors_mocap_as_sent() {
         mocap.receive_all(|f| frames.push(*f)).unwrap();
         let ended = server.as_mut().unwrap().child.try_wait().unwrap().is_some();
         if ended {
-            let out = output(server.take().unwrap(), Duration::from_secs(1));
+            let (_, out, err) = finish(server.take().unwrap(), Duration::from_secs(1));
             std::thread::sleep(Duration::from_millis(200));
             mocap.receive_all(|f| frames.push(*f)).unwrap();
-            break out;
+            break (out, err);
         }
         assert!(
             t0.elapsed() < Duration::from_secs(60),
@@ -199,7 +163,7 @@ fn natnet_frames_reach_sensors_mocap_as_sent() {
     assert!(acq
         .stop(Duration::from_secs(5))
         .is_some_and(|s| s.success()));
-    let (out, err) = output(acq, Duration::from_secs(1));
+    let (_, out, err) = finish(acq, Duration::from_secs(1));
     println!("{out}{err}{}", server_out.1);
 
     let sent: Vec<serde_json::Value> = std::fs::read_to_string(&log)
@@ -317,8 +281,8 @@ fn a_natnet_server_it_cannot_use_is_refused_and_the_process_keeps_running() {
         assert!(acq
             .stop(Duration::from_secs(5))
             .is_some_and(|s| s.success()));
-        let (out, err) = output(acq, Duration::from_secs(1));
-        drop(output(server, Duration::from_secs(10)));
+        let (_, out, err) = finish(acq, Duration::from_secs(1));
+        drop(finish(server, Duration::from_secs(10)));
         assert!(err.contains(needle), "{out}{err}");
         drop((mocap, ctx));
         teleimp_runtime::release_domain(&teleimp_runtime::iceoryx_config(&prefix).unwrap())
@@ -351,7 +315,7 @@ fn bad_natnet_flags_are_refused_before_start() {
         let mut all = vec!["--source", "natnet"];
         all.extend_from_slice(&args);
         let g = spawn(MOCAP_ACQ, &prefix, &all);
-        let (out, err) = output(g, Duration::from_secs(10));
+        let (_, out, err) = finish(g, Duration::from_secs(10));
         assert!(err.contains(needle), "{args:?}: {out}{err}");
     }
     assert!(leftover_iceoryx_files(&prefix).is_empty());
@@ -490,7 +454,7 @@ fn lsl_emg_reaches_the_estimator_as_sent() {
     assert!(estimator
         .stop(Duration::from_secs(5))
         .is_some_and(|s| s.success()));
-    let (out, err) = output(acq, Duration::from_secs(1));
+    let (_, out, err) = finish(acq, Duration::from_secs(1));
     println!("outlet: {summary}{out}");
     assert!(
         summary.contains(&format!("\"samples\": {}", rows.len())),
@@ -617,7 +581,7 @@ fn an_lsl_stream_it_cannot_use_is_refused_before_start() {
         }
         a.extend_from_slice(&acq_args);
         let g = spawn(EMG_ACQ, &prefix, &a);
-        let (out, err) = output(g, Duration::from_secs(20));
+        let (_, out, err) = finish(g, Duration::from_secs(20));
         let _ = outlet.kill();
         let _ = outlet.wait();
         assert!(

@@ -109,18 +109,6 @@ fn wait_for_samples(obs: &mut Observer, name: &str, n: u64) {
     });
 }
 
-/// `teleimp down`, then the supervisor's clean exit; returns its output lines.
-fn down(prefix: &str, mut sup: Supervisor) -> Vec<String> {
-    assert!(teleimp(prefix, &["down"]).status.success());
-    let status = sup
-        .guard
-        .stop(Duration::from_secs(15))
-        .expect("supervisor exited");
-    assert!(status.success(), "teleimp up ended with {status:?}");
-    let lines = sup.lines.lock().unwrap().clone();
-    lines
-}
-
 /// The run's log directory, from the supervisor's first line.
 fn log_dir(lines: &[String]) -> PathBuf {
     let line = lines

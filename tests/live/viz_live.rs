@@ -141,7 +141,7 @@ fn foxglove_clients_see_the_graphs_samples() {
     let garbage_out = garbage.wait();
     let stalled_out = stalled.wait();
     assert!(stalled_out.1, "{}{}", stalled_out.0, stalled_out.2);
-    let lines = sup_down(&prefix, sup);
+    let lines = down(&prefix, sup);
     println!(
         "client: {}\ngarbage client: {}",
         client_out.0, garbage_out.0
@@ -199,17 +199,6 @@ fn foxglove_clients_see_the_graphs_samples() {
     }
     assert!(compared as f64 > 0.95 * counts.values().sum::<usize>() as f64);
     drop((state, mocap, stiffness, ctx));
-}
-
-fn sup_down(prefix: &str, mut sup: Supervisor) -> Vec<String> {
-    assert!(teleimp(prefix, &["down"]).status.success());
-    let status = sup
-        .guard
-        .stop(Duration::from_secs(15))
-        .expect("supervisor exited");
-    assert!(status.success(), "teleimp up ended with {status:?}");
-    let lines = sup.lines.lock().unwrap().clone();
-    lines
 }
 
 /// A child whose output is collected; killed if dropped unfinished.

@@ -542,3 +542,52 @@ impl SimGraph {
         lines
     }
 }
+
+/// Waits for `g` to exit: (success, stdout, stderr).
+pub fn finish(mut g: Guard, timeout: Duration) -> (bool, String, String) {
+    use std::io::Read;
+    let t0 = Instant::now();
+    while g.child.try_wait().unwrap().is_none() {
+        assert!(t0.elapsed() < timeout, "{} did not finish", g.name);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (mut out, mut err) = (String::new(), String::new());
+    g.child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    g.child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    (g.child.wait().unwrap().success(), out, err)
+}
+
+/// The number printed just before `what` in a process's "stopped after" line.
+pub fn count_before(out: &str, what: &str) -> u64 {
+    let line = out
+        .lines()
+        .find(|l| l.contains("stopped after"))
+        .expect("a 'stopped after' line");
+    line.split(what)
+        .next()
+        .and_then(|head| head.rsplit([' ', '(', ',']).find(|s| !s.is_empty()))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count before '{what}' in '{line}'"))
+}
+
+/// `teleimp down`, then the supervisor's exit (it must succeed) and its output lines.
+pub fn down(prefix: &str, mut sup: Supervisor) -> Vec<String> {
+    assert!(teleimp(prefix, &["down"]).status.success());
+    let status = sup
+        .guard
+        .stop(Duration::from_secs(15))
+        .expect("supervisor exited");
+    assert!(status.success(), "teleimp up ended with {status:?}");
+    let lines = sup.lines.lock().unwrap().clone();
+    lines
+}
