@@ -658,7 +658,8 @@ heartbeat_counters! {
         dropouts,
         /// Frames published with the elbow or the shoulder marker untracked.
         partial,
-        /// Connection requests re-sent because the server fell silent.
+        /// Connection requests re-sent because the server fell silent, and streams whose
+        /// frame numbers started over (Motive restarted).
         restarts,
     }
 

@@ -19,7 +19,9 @@
 //! over the frames' transmit stamps), else the frame's arrival. Frames from another host,
 //! malformed datagrams and a server of an unknown bitstream version are refused and
 //! counted (the first of each printed); old or repeated frame numbers are dropped
-//! (reordered), skipped ones counted as gaps; a server silent for 1 s is asked again.
+//! (reordered), skipped ones counted as gaps, numbers far behind the newest are a server
+//! that started over (a restart, teleimp_natnet::FrameOrder); a server silent for 1 s is
+//! asked again.
 
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -29,7 +31,9 @@ use clap::Args as ClapArgs;
 use ipc_types::{monotonic_ns, MocapFrame};
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
 use teleimp_config::{Invalid, Validate};
-use teleimp_natnet::{self as natnet, id, ClockMap, Description, Frame, ServerInfo, Version};
+use teleimp_natnet::{
+    self as natnet, id, ClockMap, Description, Frame, FrameOrder, Order, ServerInfo, Version,
+};
 use teleimp_replay::mocap;
 use teleimp_runtime::config;
 
@@ -140,7 +144,7 @@ pub struct Natnet {
     /// The wrist body's streaming id, once the model definitions named it.
     wrist_id: Option<i32>,
     frame: Frame,
-    last_frame: Option<i32>,
+    order: FrameOrder,
     last_heard_ns: u64,
     last_connect_ns: u64,
     last_keep_alive_ns: u64,
@@ -211,7 +215,8 @@ impl Natnet {
             clock: None,
             wrist_id: None,
             frame: Frame::default(),
-            last_frame: None,
+            // One second of frames at the stream's rate: further back is a new stream.
+            order: FrameOrder::new(200),
             last_heard_ns: now,
             last_connect_ns: now,
             last_keep_alive_ns: now,
@@ -298,6 +303,7 @@ impl Natnet {
                 );
             }
             self.version = None;
+            self.order.reset();
             self.send(&natnet::connect("teleimp", Version::V4_1), "connect");
             self.last_connect_ns = now;
             self.stats.restarts += 1;
@@ -416,14 +422,20 @@ impl Natnet {
         }
         let f = &self.frame;
         self.stats.records += 1;
-        if let Some(last) = self.last_frame {
-            if f.frame_number <= last {
+        match self.order.accept(f.frame_number) {
+            Order::Next { missing } => self.stats.gaps += missing,
+            Order::Old => {
                 self.stats.reordered += 1;
                 return;
             }
-            self.stats.gaps += (f.frame_number - last - 1) as u64;
+            Order::Restarted => {
+                self.stats.restarts += 1;
+                println!(
+                    "{}: frame numbers started over at {}: a new stream",
+                    self.name, f.frame_number
+                );
+            }
         }
-        self.last_frame = Some(f.frame_number);
         if f.params & natnet::MODELS_CHANGED != 0 {
             self.send(
                 &natnet::request_model_def(),

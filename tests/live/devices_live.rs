@@ -100,11 +100,12 @@ fn max_diff(f: &MocapFrame, e: &([f64; 16], [f64; 3], [f64; 3])) -> f64 {
     pairs.map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
 }
 
-/// 30 s at 200 Hz from the Python server, with a scripted 0.5 s loss of the wrist body and
-/// two malformed datagrams every 100 frames: every tracked frame reaches sensors/mocap
-/// once, in order, equal to what was sent (mapped to the robot base) within 1e-6; the
-/// untracked ones are counted as dropouts and never published; the malformed ones are
-/// counted and the stream goes on; origin_ns is the frame's mid-exposure.
+/// 30 s at 200 Hz from the Python server, with a scripted 0.5 s loss of the wrist body, two
+/// malformed datagrams every 100 frames and frame numbers that start over at 20 s: every
+/// tracked frame reaches sensors/mocap once, in order, equal to what was sent (mapped to
+/// the robot base) within 1e-6; the untracked ones are counted as dropouts and never
+/// published; the malformed ones are counted and the stream goes on; the renumbering is
+/// one restart, not thousands of late frames; origin_ns is the frame's mid-exposure.
 #[test]
 fn natnet_frames_reach_sensors_mocap_as_sent() {
     let prefix = unique_prefix("natnet");
@@ -123,6 +124,8 @@ fn natnet_frames_reach_sensors_mocap_as_sent() {
             "10:0.5",
             "--garbage",
             "100",
+            "--renumber-at",
+            "20",
             "--log",
             log.to_str().unwrap(),
         ],
@@ -230,6 +233,9 @@ fn natnet_frames_reach_sensors_mocap_as_sent() {
     assert_eq!(count_before(&out, "frames received"), sent.len() as u64);
     assert_eq!(count_before(&out, "dropouts"), (untracked + first) as u64);
     assert_eq!(count_before(&out, "gaps"), 0);
+    // The server's frame numbers started over at 20 s: one new stream, nothing dropped.
+    assert_eq!(count_before(&out, "restarts"), 1, "{out}");
+    assert_eq!(count_before(&out, "reordered"), 0);
     let garbage = sent.len() / 100 * 2;
     assert_eq!(count_before(&out, "refused"), garbage as u64);
     assert!(

@@ -17,6 +17,8 @@ step over. Every value is rounded to float32 before it is sent, and each frame i
 Usage: server.py [--port 0] [--rate 200] [--seconds 30] [--dropout START:LEN]
                  [--log FILE] [--version 4.1] [--body-name wrist]
                  [--garbage EVERY] (also sends a malformed datagram every EVERY frames)
+                 [--renumber-at S] (frame numbers start over at 1 after S s, as when
+                 Motive restarts)
 The first line on stdout is "listening PORT"; a summary goes to stderr at the end.
 """
 
@@ -166,6 +168,7 @@ def main():
     ap.add_argument("--version", default="4.1")
     ap.add_argument("--body-name", default="wrist")
     ap.add_argument("--garbage", type=int, default=0)
+    ap.add_argument("--renumber-at", type=float, default=None)
     a = ap.parse_args()
     version = tuple(int(x) for x in a.version.split("."))
     dropout = None
@@ -219,7 +222,10 @@ def main():
             t = sent * period
             tracked = not (dropout and dropout[0] <= t < dropout[1])
             mid = (time.monotonic_ns() - 2_000_000) // 100
-            datagram, record = frame(sent + 1, t, tracked, version, mid)
+            number = sent + 1
+            if a.renumber_at is not None and t >= a.renumber_at:
+                number -= int(a.renumber_at * a.rate)
+            datagram, record = frame(number, t, tracked, version, mid)
             data.sendto(datagram, client)
             sent += 1
             untracked += not tracked

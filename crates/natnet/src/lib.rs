@@ -10,7 +10,8 @@
 //!   frames of data ([`Frame`]: rigid bodies, labelled markers, the timestamps), for
 //!   bitstream versions 3.0 to 4.x; skeletons, assets, force plates and devices are
 //!   stepped over (by their 4.1 byte counts, or by their layout before 4.1);
-//! - mapping the server's high-resolution clock to this host's ([`ClockMap`]).
+//! - mapping the server's high-resolution clock to this host's ([`ClockMap`]);
+//! - the order of the frames ([`FrameOrder`]): gaps, repeats, a server that started over.
 //!
 //! Every problem is a typed [`NatnetError`], never a panic, whatever the bytes; a count
 //! cannot make the decoder allocate more than the datagram could hold. Frames decode into
@@ -742,5 +743,60 @@ impl ClockMap {
             (a, b) => a.or(b)?,
         };
         u64::try_from(self.ticks_ns(ticks) + offset).ok()
+    }
+}
+
+/// What a frame number says about the stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Order {
+    /// The next frame, after `missing` frames that never came.
+    Next { missing: u64 },
+    /// A repeated or late frame: drop it.
+    Old,
+    /// Far behind the newest: the server started over (Motive restarted, a take replayed
+    /// from its start); the stream goes on from this frame.
+    Restarted,
+}
+
+/// Frame-number bookkeeping of one stream: the newest number seen, and how far back a
+/// number must be to mean a new stream rather than a late frame.
+#[derive(Debug, Clone)]
+pub struct FrameOrder {
+    newest: Option<i32>,
+    restart_after: i64,
+}
+
+impl FrameOrder {
+    /// `restart_after`: frames behind the newest beyond which the stream is new (e.g. one
+    /// second of frames; UDP reorders by a few at most).
+    pub fn new(restart_after: u32) -> Self {
+        Self {
+            newest: None,
+            restart_after: restart_after as i64,
+        }
+    }
+
+    pub fn accept(&mut self, number: i32) -> Order {
+        let Some(newest) = self.newest else {
+            self.newest = Some(number);
+            return Order::Next { missing: 0 };
+        };
+        let step = number as i64 - newest as i64;
+        if step > 0 {
+            self.newest = Some(number);
+            Order::Next {
+                missing: (step - 1) as u64,
+            }
+        } else if -step > self.restart_after {
+            self.newest = Some(number);
+            Order::Restarted
+        } else {
+            Order::Old
+        }
+    }
+
+    /// Forget the stream (a new connection).
+    pub fn reset(&mut self) {
+        self.newest = None;
     }
 }

@@ -405,6 +405,31 @@ fn the_clock_map_takes_the_least_delayed_frame() {
     assert_eq!(m.to_local(10_000_000), Some(5_002_000_000));
 }
 
+#[test]
+fn frame_numbers_give_gaps_repeats_and_restarts() {
+    let mut o = FrameOrder::new(200);
+    assert_eq!(o.accept(1000), Order::Next { missing: 0 });
+    assert_eq!(o.accept(1001), Order::Next { missing: 0 });
+    assert_eq!(o.accept(1005), Order::Next { missing: 3 });
+    // Late or repeated: dropped, the newest stays.
+    assert_eq!(o.accept(1003), Order::Old);
+    assert_eq!(o.accept(1005), Order::Old);
+    assert_eq!(o.accept(1006), Order::Next { missing: 0 });
+    // Motive restarted: numbers from 1 again are a new stream, not 1000 late frames.
+    assert_eq!(o.accept(1), Order::Restarted);
+    assert_eq!(o.accept(2), Order::Next { missing: 0 });
+    // The whole i32 range: no overflow either way.
+    assert_eq!(
+        o.accept(i32::MAX),
+        Order::Next {
+            missing: i32::MAX as u64 - 3
+        }
+    );
+    assert_eq!(o.accept(i32::MIN), Order::Restarted);
+    o.reset();
+    assert_eq!(o.accept(7), Order::Next { missing: 0 });
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(4000))]
 
