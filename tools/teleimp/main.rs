@@ -16,6 +16,7 @@ mod progress;
 mod record;
 mod replay;
 mod status;
+mod tap;
 mod viz;
 
 use teleimp_supervisor::graph;

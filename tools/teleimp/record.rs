@@ -27,12 +27,12 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use ipc_types::schema::StructDesc;
 use ipc_types::services::{ServiceSpec, ALL};
-use ipc_types::{monotonic_ns, process_state, RecorderCounters, Sample, SampleVisitor};
+use ipc_types::{monotonic_ns, process_state, RecorderCounters};
 use teleimp_recording::schema::{self, ros2msg, schema_name};
 use teleimp_recording::{cdr, recover, RecordingWriter, Selection, WriterOptions};
-use teleimp_runtime::{
-    config, iceoryx_config, shutdown, Context, HeartbeatSender, IceoryxError, Subscriber,
-};
+use teleimp_runtime::{config, iceoryx_config, shutdown, Context, HeartbeatSender, IceoryxError};
+
+use crate::tap::{self, Tap};
 
 use teleimp_supervisor::graph;
 
@@ -209,28 +209,21 @@ enum ToWriter {
     Finish(BTreeMap<String, String>),
 }
 
-/// A subscriber of any sample type, draining into a batch.
-trait Tap {
-    fn drain(&mut self, tap: u32, batch: &mut Batch) -> Result<usize, IceoryxError>;
-    /// Samples missing from the publishers' sequences so far.
-    fn gaps(&self) -> u64;
-}
-
-struct TypedTap<T: Sample> {
-    sub: Subscriber<T>,
+/// A service's tap, draining into a batch, with the gaps in each publisher's seq.
+struct SeqTap {
+    tap: Box<dyn Tap>,
     /// Last seq per publisher id.
     last: Vec<(u128, u64)>,
     gaps: u64,
 }
 
-impl<T: Sample> Tap for TypedTap<T> {
+impl SeqTap {
     fn drain(&mut self, tap: u32, batch: &mut Batch) -> Result<usize, IceoryxError> {
         let (last, gaps) = (&mut self.last, &mut self.gaps);
-        self.sub.receive_all_from(|publisher, s| {
+        self.tap.drain(&mut |publisher, h, bytes| {
             // Each sample's own receive time: one stamp per drain came before the samples
             // published during the drain (MCAP doctor: publish_time after log_time).
             let log_time = monotonic_ns();
-            let h = s.header();
             match last.iter_mut().find(|(p, _)| *p == publisher) {
                 Some((_, prev)) => {
                     if h.seq > *prev + 1 {
@@ -241,7 +234,7 @@ impl<T: Sample> Tap for TypedTap<T> {
                 None => last.push((publisher, h.seq)),
             }
             let start = batch.bytes.len();
-            cdr::frame_into(bytemuck::bytes_of(s), &mut batch.bytes);
+            cdr::frame_into(bytes, &mut batch.bytes);
             batch.entries.push(Entry {
                 tap,
                 log_time,
@@ -253,25 +246,9 @@ impl<T: Sample> Tap for TypedTap<T> {
         })
     }
 
+    /// Samples missing from the publishers' sequences so far.
     fn gaps(&self) -> u64 {
         self.gaps
-    }
-}
-
-struct Subscribe<'a> {
-    ctx: &'a Context,
-    spec: &'a ServiceSpec,
-}
-
-impl SampleVisitor for Subscribe<'_> {
-    type Output = Result<Box<dyn Tap>, IceoryxError>;
-
-    fn visit<T: Sample>(self) -> Self::Output {
-        Ok(Box::new(TypedTap::<T> {
-            sub: self.ctx.subscriber::<T>(self.spec)?,
-            last: Vec::new(),
-            gaps: 0,
-        }))
     }
 }
 
@@ -287,7 +264,7 @@ struct WriterProgress {
 
 struct Tapped {
     topic: String,
-    tap: Box<dyn Tap>,
+    tap: SeqTap,
     received: u64,
 }
 
@@ -513,8 +490,12 @@ fn add_tap(
     taps: &mut Vec<Tapped>,
     known: &mut HashSet<String>,
 ) -> Result<(), Error> {
-    let tap = ipc_types::visit_sample_type(spec.sample.name, Subscribe { ctx, spec })
-        .ok_or_else(|| format!("{}: no sample type {}", spec.name, spec.sample.name))??;
+    let tap = SeqTap {
+        tap: tap::subscribe(ctx, spec)
+            .ok_or_else(|| format!("{}: no sample type {}", spec.name, spec.sample.name))??,
+        last: Vec::new(),
+        gaps: 0,
+    };
     let mut metadata = BTreeMap::new();
     let full = ipc_types::services::full_name(prefix, spec);
     metadata.insert("service".to_string(), full.clone());

@@ -39,14 +39,16 @@ use foxglove::{
 };
 use ipc_types::services::{ServiceSpec, ALL};
 use ipc_types::{
-    monotonic_ns, process_state, JointCommand, RobotState, RobotTrace, Sample, SampleVisitor,
-    StiffnessEstimate, VizCounters,
+    monotonic_ns, process_state, JointCommand, RobotState, RobotTrace, StiffnessEstimate,
+    VizCounters,
 };
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 use teleimp_recording::cdr;
 use teleimp_recording::schema::{ros2msg, schema_name};
 use teleimp_robot_model::{forward_kinematics, frame_jacobian, lwr4plus, LwrData, LWR_URDF};
-use teleimp_runtime::{shutdown, Context, HeartbeatSender, IceoryxError, Subscriber};
+use teleimp_runtime::{shutdown, Context, HeartbeatSender};
+
+use crate::tap;
 
 type Error = Box<dyn std::error::Error>;
 
@@ -78,46 +80,10 @@ pub struct VizArgs {
     name: String,
 }
 
-/// A subscriber of any sample type: each drained sample framed as CDR, and its stamp.
-trait Tap {
-    fn drain(&mut self, out: &mut dyn FnMut(u64, &[u8])) -> Result<usize, IceoryxError>;
-}
-
-struct TypedTap<T: Sample> {
-    sub: Subscriber<T>,
-    frame: Vec<u8>,
-}
-
-impl<T: Sample> Tap for TypedTap<T> {
-    fn drain(&mut self, out: &mut dyn FnMut(u64, &[u8])) -> Result<usize, IceoryxError> {
-        let frame = &mut self.frame;
-        self.sub.receive_all(|s| {
-            frame.clear();
-            cdr::frame_into(bytemuck::bytes_of(s), frame);
-            out(s.header().stamp_ns, frame);
-        })
-    }
-}
-
-struct Subscribe<'a> {
-    ctx: &'a Context,
-    spec: &'a ServiceSpec,
-}
-
-impl SampleVisitor for Subscribe<'_> {
-    type Output = Result<Box<dyn Tap>, IceoryxError>;
-    fn visit<T: Sample>(self) -> Self::Output {
-        Ok(Box::new(TypedTap::<T> {
-            sub: self.ctx.subscriber::<T>(self.spec)?,
-            frame: Vec::new(),
-        }))
-    }
-}
-
 /// One service: its tap, its channel, and the decimation slot of the last forwarded sample.
 struct Forward {
     spec: &'static ServiceSpec,
-    tap: Box<dyn Tap>,
+    tap: Box<dyn tap::Tap>,
     channel: Arc<RawChannel>,
     last_slot: Option<u64>,
 }
@@ -132,8 +98,7 @@ struct Latest {
 }
 
 impl Latest {
-    fn keep(&mut self, topic: &str, cdr_frame: &[u8]) {
-        let body = &cdr_frame[4..];
+    fn keep(&mut self, topic: &str, body: &[u8]) {
         match topic {
             "robot/state" => self.state = Some(bytemuck::pod_read_unaligned(body)),
             "robot/command" => self.command = Some(bytemuck::pod_read_unaligned(body)),
@@ -174,8 +139,7 @@ pub fn run(args: VizArgs, prefix: &str) -> Result<(), Error> {
             .iter()
             .find(|d| d.name == spec.sample.name)
             .expect("every service's type is a sample type");
-        let tap = ipc_types::visit_sample_type(spec.sample.name, Subscribe { ctx: &ctx, spec })
-            .expect("a known sample type")?;
+        let tap = tap::subscribe(&ctx, spec).expect("a known sample type")?;
         let channel = ChannelBuilder::new(spec.name)
             .context(&fox)
             .message_encoding("cdr")
@@ -233,6 +197,7 @@ pub fn run(args: VizArgs, prefix: &str) -> Result<(), Error> {
     let mut latest = Latest::default();
     let mut last_description = 0;
     let mut drains = 0u64;
+    let mut frame = Vec::new();
     let waitset = ctx.waitset()?;
     let _drain = waitset
         .attach_interval(Duration::from_millis(5))
@@ -243,17 +208,21 @@ pub fn run(args: VizArgs, prefix: &str) -> Result<(), Error> {
         for f in &mut forwards {
             let (channel, last_slot, topic) = (&f.channel, &mut f.last_slot, f.spec.name);
             let mut forwarded = 0;
-            let received = f.tap.drain(&mut |stamp_ns, frame| {
+            let received = f.tap.drain(&mut |_, h, bytes| {
+                let stamp_ns = h.stamp_ns;
                 let slot = stamp_ns / slot_ns;
                 if last_slot.is_some_and(|s| s >= slot) {
                     return;
                 }
                 *last_slot = Some(slot);
+                // Framed as CDR only once forwarded: most samples are decimated away.
+                frame.clear();
+                cdr::frame_into(bytes, &mut frame);
                 channel.log_with_meta(
-                    frame,
+                    &frame,
                     PartialMetadata::with_log_time(stamp_ns.wrapping_add(wall_offset)),
                 );
-                latest.keep(topic, frame);
+                latest.keep(topic, bytes);
                 new_state |= topic == "robot/state";
                 forwarded += 1;
             })?;
