@@ -373,6 +373,57 @@ pub struct RobotTrace {
 }
 }
 
+described! {
+/// One link's clock message to the other site (`teleimp link`, 10 Hz on link/clock, which
+/// crosses the link both ways): its send time, and the newest message it received from the
+/// other site with when it arrived. From the two, the receiver gets one round trip and the
+/// offset between the two hosts' clocks (the NTP exchange: t1 sent here, t2 received there,
+/// t3 sent there, t4 received here).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::LinkClock")]
+pub struct LinkClock {
+    /// stamp_ns = origin_ns = the send time (t3 for the receiver), sender's clock.
+    pub header: Header,
+    /// A number the sending link drew when it started: a link ignores its own messages.
+    pub sender: u64,
+    /// The sender of the newest message received from the other site (0: none yet).
+    pub echo_sender: u64,
+    /// That message's send time, the other site's clock (t1 for the receiver).
+    pub echo_sent_ns: u64,
+    /// Its arrival, the sender's clock (t2 for the receiver).
+    pub echo_received_ns: u64,
+    /// The sender's own estimate: the other site's clock minus its own, ns (0 until
+    /// synchronised).
+    pub offset_ns: i64,
+    /// The round trip of that estimate, ns (0 until synchronised).
+    pub round_trip_ns: u64,
+}
+}
+
+described! {
+/// A sample that crossed the link, as the receiving site's link saw it arrive
+/// (link/arrivals, one per sample of every service the link imports).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::LinkArrival")]
+pub struct LinkArrival {
+    /// stamp_ns = the arrival, this host's clock; origin_ns = the sample's origin_ns moved
+    /// to this host's clock (0 until the clocks are synchronised).
+    pub header: Header,
+    /// Index of the sample's service in `services::ALL`.
+    pub service: u64,
+    /// The sample's own header, as sent (the other site's clock).
+    pub sample_seq: u64,
+    pub sample_stamp_ns: u64,
+    pub sample_origin_ns: u64,
+    /// The other site's clock minus this one's when it arrived, ns, and the round trip
+    /// that estimate came from (0 and 0: not synchronised yet).
+    pub offset_ns: i64,
+    pub round_trip_ns: u64,
+}
+}
+
 /// Bits of [`RobotTrace::flags`].
 pub mod robot_trace_flags {
     /// The answer arrived within the cycle.
@@ -602,6 +653,16 @@ heartbeat_counters! {
         compute_ns_max,
         /// Steps with CDS frozen near a singularity (cms-cds-solver).
         frozen,
+        /// 1 while the flange is held where it was because no sensors/mocap sample came
+        /// for `reference.hold_after_ms` (the operator's site is silent: link lost, mocap
+        /// stopped); how many holds began; ticks held in all.
+        holding,
+        holds,
+        held_ticks,
+        /// cms-cds-solver: 1 while K_h is the configured safe stiffness because no
+        /// estimator/stiffness sample came for `hold_after_ms`; how many such holds began.
+        stiffness_holding,
+        stiffness_holds,
     }
 
     /// The recorder's counters (`teleimp record`).
@@ -673,6 +734,32 @@ heartbeat_counters! {
         clients,
         /// Scene updates (frames, ellipsoids, force arrow) sent.
         scenes,
+    }
+
+    /// `teleimp link`'s counters.
+    LinkCounters = 13 {
+        /// 1 while the tunnel bridges services with the other site.
+        bridged,
+        /// Samples of this site's services seen published (each crosses the link).
+        exported,
+        /// Samples of the other site's services that arrived here.
+        imported,
+        /// Samples missing from an arrived publisher's sequence, and arrivals older than
+        /// their predecessor.
+        gaps,
+        reordered,
+        /// Clock messages sent and received.
+        clock_sent,
+        clock_received,
+        /// 1 while the clocks are synchronised (a round trip in the last 5 s).
+        synchronised,
+        /// The best round trip of the current estimate, us; the other site's clock minus
+        /// this one's, us, as two counters (one of them 0) since counters are unsigned.
+        round_trip_us,
+        offset_ahead_us,
+        offset_behind_us,
+        /// Wake-ups of the link's loop.
+        wakes,
     }
 
     /// emg-acquisition's counters: the acquisition counters, then the LSL source's.
@@ -762,6 +849,8 @@ samples!(
     RobotTrace,
     Heartbeat,
     EstimatorCommand,
+    LinkClock,
+    LinkArrival,
 );
 
 #[cfg(test)]

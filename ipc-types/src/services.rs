@@ -69,6 +69,11 @@ pub const HEARTBEAT: ServiceSpec = ServiceSpec {
     ..spec::<Heartbeat>("system/heartbeat", 10, 1, 32)
 };
 
+/// The links' clock exchange between two sites (`teleimp link`); crosses both ways.
+pub const LINK_CLOCK: ServiceSpec = spec::<LinkClock>("link/clock", 10, 0, 2);
+/// Every sample that crossed the link, as it arrived on this site (`teleimp link`).
+pub const LINK_ARRIVALS: ServiceSpec = spec::<LinkArrival>("link/arrivals", 1200, 1, 2);
+
 /// A standby estimator's estimates during a hot-swap (compared with estimator/stiffness
 /// before the handover; no controller reads them).
 pub const STIFFNESS_STANDBY: ServiceSpec =
@@ -97,7 +102,7 @@ pub const CONTROL: ControlSpec = ControlSpec {
 };
 
 /// All services, for tools that walk the whole graph (status, record).
-pub const ALL: [ServiceSpec; 11] = [
+pub const ALL: [ServiceSpec; 13] = [
     EMG,
     FT,
     MOCAP,
@@ -109,22 +114,40 @@ pub const ALL: [ServiceSpec; 11] = [
     TRACE_LOOP,
     TRACE_ROBOT,
     HEARTBEAT,
+    LINK_CLOCK,
+    LINK_ARRIVALS,
 ];
 
 /// Environment variable that carries the graph prefix to every process.
 pub const PREFIX_ENV: &str = "TELEIMP_PREFIX";
+/// Environment variable that names the site of a graph split over two sites (`[graph]
+/// site`): each site is its own iceoryx2 domain, so both sites of one graph (same prefix,
+/// same service names) can also run on one host, linked by `teleimp link`.
+pub const SITE_ENV: &str = "TELEIMP_SITE";
 
 /// Characters allowed in a prefix: it becomes part of service names and of file names.
 pub fn validate_prefix(prefix: &str) -> Result<(), String> {
-    if prefix.len() > 32 {
-        return Err(format!("prefix '{prefix}' is longer than 32 characters"));
+    validate_name("prefix", prefix, 32)
+}
+
+/// Characters allowed in a site name (empty: a graph on one site): it becomes part of the
+/// domain's file names.
+pub fn validate_site(site: &str) -> Result<(), String> {
+    validate_name("site", site, 16)
+}
+
+fn validate_name(what: &str, name: &str, max_len: usize) -> Result<(), String> {
+    if name.len() > max_len {
+        return Err(format!(
+            "{what} '{name}' is longer than {max_len} characters"
+        ));
     }
-    match prefix
+    match name
         .chars()
         .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
     {
         Some(c) => Err(format!(
-            "prefix '{prefix}' contains '{c}'; use only letters, digits, '-' and '_'"
+            "{what} '{name}' contains '{c}'; use only letters, digits, '-' and '_'"
         )),
         None => Ok(()),
     }

@@ -76,6 +76,18 @@ fn trace_and_heartbeat() {
 }
 
 #[test]
+fn link_samples() {
+    assert_layout!(LinkClock, 72, {
+        header: 0, sender: 24, echo_sender: 32, echo_sent_ns: 40, echo_received_ns: 48,
+        offset_ns: 56, round_trip_ns: 64,
+    });
+    assert_layout!(LinkArrival, 72, {
+        header: 0, service: 24, sample_seq: 32, sample_stamp_ns: 40, sample_origin_ns: 48,
+        offset_ns: 56, round_trip_ns: 64,
+    });
+}
+
+#[test]
 fn type_names_are_explicit_and_crate_independent() {
     use iceoryx2::prelude::ZeroCopySend;
     // SAFETY: type_name only returns the static string set by #[type_name].
@@ -93,6 +105,8 @@ fn type_names_are_explicit_and_crate_independent() {
             RobotTrace::type_name(),
             Heartbeat::type_name(),
             EstimatorCommand::type_name(),
+            LinkClock::type_name(),
+            LinkArrival::type_name(),
         ]
     };
     for name in names {
@@ -104,7 +118,7 @@ fn type_names_are_explicit_and_crate_independent() {
 #[test]
 fn descriptions_tile_every_sample_type() {
     use ipc_types::schema::{check_tiling, Described, FieldType, Scalar};
-    assert_eq!(SAMPLE_TYPES.len(), 11);
+    assert_eq!(SAMPLE_TYPES.len(), 13);
     for desc in SAMPLE_TYPES {
         check_tiling(desc, 0).unwrap();
         assert_eq!(desc.fields[0].name, "header", "{}", desc.name);

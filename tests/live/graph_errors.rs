@@ -114,7 +114,9 @@ fn every_shipped_graph_checks() {
     let mut n = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
+        // A link file (two_sites.link.toml) is no graph: the graphs that name it check it.
+        let link_file = path.to_string_lossy().ends_with(".link.toml");
+        if path.extension().is_some_and(|e| e == "toml") && !link_file {
             let out = teleimp("check", &["up", "--check", path.to_str().unwrap()]);
             assert!(out.status.success(), "{}", path.display());
             n += 1;

@@ -72,17 +72,29 @@ fn lazy_err<E: fmt::Debug>(what: impl FnOnce() -> String) -> impl FnOnce(E) -> I
 
 /// The iceoryx2 configuration of a graph: the global one with a file prefix derived from
 /// the graph prefix, so every shared-memory segment and file of a graph carries its name
-/// (`iox2_PREFIX_...`) and graphs never see each other's resources.
+/// (`iox2_PREFIX_...`) and graphs never see each other's resources. The site of a graph
+/// split over two sites ([`ipc_types::services::SITE_ENV`], see [`site_config`]) is part
+/// of the domain.
 pub fn iceoryx_config(prefix: &str) -> Result<Config, IceoryxError> {
+    let site = std::env::var(ipc_types::services::SITE_ENV).unwrap_or_default();
+    site_config(prefix, &site)
+}
+
+/// As [`iceoryx_config`], for the site `site` of the graph (empty: a graph on one site).
+/// The two sites of one graph use the same service names in two domains
+/// (`iox2_PREFIX.SITE_...`), which `teleimp link` joins; on two hosts the domains are
+/// apart anyway, on one host the site keeps them apart.
+pub fn site_config(prefix: &str, site: &str) -> Result<Config, IceoryxError> {
     ipc_types::services::validate_prefix(prefix).map_err(IceoryxError)?;
+    ipc_types::services::validate_site(site).map_err(IceoryxError)?;
     // iceoryx2 warns that no config file was loaded; the defaults are what we want.
     // IOX2_LOG_LEVEL still overrides.
     set_log_level_from_env_or(LogLevel::Error);
     let mut config = Config::global_config().clone();
-    let file_prefix = if prefix.is_empty() {
-        "iox2_".to_string()
-    } else {
-        format!("iox2_{prefix}_")
+    let file_prefix = match (prefix.is_empty(), site.is_empty()) {
+        (true, true) => "iox2_".to_string(),
+        (false, true) => format!("iox2_{prefix}_"),
+        (_, false) => format!("iox2_{prefix}.{site}_"),
     };
     config.global.prefix = FileName::new(file_prefix.as_bytes())
         .map_err(err(format!("invalid iceoryx2 file prefix '{file_prefix}'")))?;
@@ -211,11 +223,16 @@ impl Context {
     /// As [`Context::new`], but leaves SIGINT/SIGTERM alone (for tests and embedders that
     /// own the process's signals).
     pub fn without_signal_handler(name: &str, prefix: &str) -> Result<Self, IceoryxError> {
-        let config = iceoryx_config(prefix)?;
+        Self::in_domain(name, prefix, &iceoryx_config(prefix)?)
+    }
+
+    /// As [`Context::without_signal_handler`], in the domain `config` (e.g. one site's,
+    /// [`site_config`]).
+    pub fn in_domain(name: &str, prefix: &str, config: &Config) -> Result<Self, IceoryxError> {
         let node_name = NodeName::new(name).map_err(err(format!("invalid node name '{name}'")))?;
         let node = NodeBuilder::new()
             .name(&node_name)
-            .config(&config)
+            .config(config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(err(format!("cannot create the iceoryx2 node '{name}'")))?;
@@ -558,6 +575,21 @@ impl<T: Sample> Subscriber<T> {
             .map_err(lazy_err(|| {
                 format!("cannot read events of '{}'", self.polled.name)
             }))
+    }
+
+    /// Consumes wake-ups until a look finds none. For a listener whose notifiers run
+    /// while it drains (another thread, e.g. the link's): iceoryx2 0.10's listener can
+    /// consume a concurrent notifier's wake-up byte while that notifier marks the event
+    /// "notified", after which later notifiers write no byte and the descriptor stays
+    /// unreadable until the next look. The racing notifier's event is always among those
+    /// the look drains, so looking again until one drains nothing ends in a consistent
+    /// state. (The 1 kHz loop's listeners have one notifier a tick and drain once.)
+    pub fn settle_events(&self) -> Result<(), IceoryxError> {
+        while self.listener.try_wait(|_| {}).map_err(lazy_err(|| {
+            format!("cannot read events of '{}'", self.polled.name)
+        }))? > 0
+        {}
+        Ok(())
     }
 
     /// Calls `f` with every pending sample, oldest first; returns how many there were.

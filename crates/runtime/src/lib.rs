@@ -17,6 +17,7 @@
 //! - [`handover`]: the hot-swap handover of a stream between two instances: the windows,
 //!   the order on the main service, an estimator instance's bookkeeping.
 //! - [`log_limit`]: at most a few log lines of one kind per second.
+//! - [`peer_clock`]: another host's clock offset from timestamped exchanges (`teleimp link`).
 //!
 //! It is not for algorithms (those live in the pure crates) nor for the layout of the
 //! samples (that is `ipc-types`).
@@ -29,6 +30,7 @@ mod heartbeat;
 mod ipc;
 pub mod log_limit;
 pub mod node;
+pub mod peer_clock;
 pub mod realtime;
 mod request;
 pub mod shutdown;
@@ -36,8 +38,8 @@ pub mod udp;
 
 pub use heartbeat::{HeartbeatSender, PERIOD_NS as HEARTBEAT_PERIOD_NS};
 pub use ipc::{
-    alive_nodes, cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, try_run_waitset,
-    Context, IceoryxError, Input, Latest, Polled, Publisher, Released, Subscriber,
+    alive_nodes, cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, site_config,
+    try_run_waitset, Context, IceoryxError, Input, Latest, Polled, Publisher, Released, Subscriber,
 };
 pub use request::{Client, Message, Request, Server};
 

@@ -55,6 +55,12 @@ pub struct GraphSettings {
     /// processes' `args`; `teleimp up --port-offset N` moves them all, so that a second
     /// graph runs beside the first.
     pub ports: BTreeMap<String, u16>,
+    /// The site this graph is, when the graph is split over two sites (an operator's and a
+    /// robot's) linked by `teleimp link`: its own iceoryx2 domain. Empty: one site.
+    pub site: String,
+    /// The link file (relative to this file's directory) naming the services that cross
+    /// between the two sites; both sites' graph files name the same one.
+    pub link: Option<PathBuf>,
 }
 
 impl Default for GraphSettings {
@@ -69,6 +75,8 @@ impl Default for GraphSettings {
             stable_after_s: 10.0,
             swap_timeout_s: 5.0,
             ports: BTreeMap::new(),
+            site: String::new(),
+            link: None,
         }
     }
 }
@@ -203,6 +211,16 @@ pub struct Graph {
     pub dir: PathBuf,
     pub settings: GraphSettings,
     pub processes: Vec<(ProcessSpec, PathBuf)>,
+    /// The checked link file, for a graph of two sites.
+    pub link: Option<crate::link::Link>,
+}
+
+impl ProcessSpec {
+    /// Whether the process is `teleimp link`.
+    pub fn is_link(&self) -> bool {
+        Path::new(&self.binary).file_name() == Some("teleimp".as_ref())
+            && self.args.first().map(String::as_str) == Some("link")
+    }
 }
 
 /// Loads `path`, or the embedded default graph when `None`, and checks it; its ports are
@@ -369,12 +387,71 @@ fn check(
             .map_err(|reason| bad(format!("process[{i}].binary"), reason))?;
         processes.push((p.clone(), path));
     }
+    let link = check_link(&file, &dir).map_err(|(key, reason)| bad(key, reason))?;
     Ok(Graph {
         origin,
         dir,
         settings: file.graph,
         processes,
+        link,
     })
+}
+
+/// The site and the link of a graph of two sites: the site is named, it is one of the link
+/// file's, and exactly one process is `teleimp link` (and none without a link file).
+fn check_link(file: &GraphFile, dir: &Path) -> Result<Option<crate::link::Link>, (String, String)> {
+    let s = &file.graph;
+    ipc_types::services::validate_site(&s.site).map_err(|r| ("graph.site".to_string(), r))?;
+    let links: Vec<usize> = (0..file.process.len())
+        .filter(|&i| file.process[i].is_link())
+        .collect();
+    let Some(path) = &s.link else {
+        return match links.first() {
+            Some(i) => Err((
+                format!("process[{i}]"),
+                "`teleimp link` needs [graph] link, the file of the services that cross".into(),
+            )),
+            None => Ok(None),
+        };
+    };
+    let link = crate::link::load(&dir.join(path)).map_err(|e| {
+        (
+            "graph.link".to_string(),
+            format!("{}: {}: {}", e.file.display(), e.key, e.reason),
+        )
+    })?;
+    if s.site.is_empty() {
+        return Err((
+            "graph.site".into(),
+            format!(
+                "a graph with a link is one of its sites: {} or {}",
+                link.sites[0], link.sites[1]
+            ),
+        ));
+    }
+    if !link.sites.contains(&s.site) {
+        return Err((
+            "graph.site".into(),
+            format!(
+                "'{}' is not a site of {} ({}, {})",
+                s.site,
+                link.origin.display(),
+                link.sites[0],
+                link.sites[1]
+            ),
+        ));
+    }
+    match links.as_slice() {
+        [_] => Ok(Some(link)),
+        [] => Err((
+            "process".into(),
+            "the graph has a link but no process runs `teleimp link`".into(),
+        )),
+        [_, second, ..] => Err((
+            format!("process[{second}]"),
+            "a second `teleimp link`: one per site".into(),
+        )),
+    }
 }
 
 /// Finds a program: a path (with a '/') relative to `dir`; else next to this executable

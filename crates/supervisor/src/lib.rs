@@ -5,6 +5,7 @@
 //!
 //! - [`graph`]: graph files, checked completely before anything starts (every key, every
 //!   binary found, `after` naming earlier processes);
+//! - [`link`]: link files, the services that cross between the two sites of a graph;
 //! - [`policy`]: the supervision decisions as pure functions (restart and backoff, stalls,
 //!   start order by `after`), unit-tested without processes;
 //! - `supervise`: the supervision state (`Sup`, one `Slot` per process), acting on the
@@ -25,6 +26,7 @@
 
 pub mod client;
 pub mod graph;
+pub mod link;
 pub mod policy;
 
 mod child;

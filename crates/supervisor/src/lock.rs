@@ -34,7 +34,14 @@ pub fn path(prefix: &str) -> Result<PathBuf, Error> {
     let config = iceoryx_config(prefix)?;
     let root = PathBuf::from(config.global.root_path().to_string());
     let graph = if prefix.is_empty() { "default" } else { prefix };
-    Ok(root.join(format!("teleimp_{graph}.supervisor.lock")))
+    // The two sites of one graph on one host are two domains, each with its supervisor.
+    let site = std::env::var(ipc_types::services::SITE_ENV).unwrap_or_default();
+    let name = if site.is_empty() {
+        format!("teleimp_{graph}.supervisor.lock")
+    } else {
+        format!("teleimp_{graph}.{site}.supervisor.lock")
+    };
+    Ok(root.join(name))
 }
 
 /// Who holds the lock of graph `prefix`: `Some(pid)` while a supervisor runs (pid 0 if it

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{ipc, CallbackProgression, WaitSet, WaitSetGuard};
 use ipc_types::control::health;
-use ipc_types::services::{HEARTBEAT, PREFIX_ENV};
+use ipc_types::services::{HEARTBEAT, PREFIX_ENV, SITE_ENV};
 use ipc_types::{process_state, Heartbeat};
 use teleimp_runtime::clock::{graph_epoch_ns, EPOCH_ENV};
 use teleimp_runtime::{shutdown, Context, HeartbeatSender, Subscriber};
@@ -195,6 +195,9 @@ impl Sup {
         }
         // The graph file, for processes that record it (teleimp record's metadata).
         let origin = self.graph.origin.canonicalize();
+        if !self.graph.settings.site.is_empty() {
+            cmd.env(SITE_ENV, &self.graph.settings.site);
+        }
         cmd.env(PREFIX_ENV, &self.prefix)
             .env(GRAPH_ENV, origin.as_ref().unwrap_or(&self.graph.origin))
             .env(EPOCH_ENV, graph_epoch().to_string())
