@@ -1,7 +1,8 @@
 //! cms-cds-solver: the CMS-CDS controller (eq. 6-15) on the live loop.
 //!
 //! At each robot/state it reads the newest human stiffness estimate (estimator/stiffness;
-//! without an estimator, the fixed K_h of its configuration) and publishes q_c, k_cms, the
+//! without an estimator, the fixed K_h of its configuration, default_k_h; when estimates stop for
+//! stiffness_hold_after_ms, the safe hold_k_h, blended) and publishes q_c, k_cms, the
 //! joint stiffness K_c = k_cms K_s and the stiffness error on solver/cms_cds. The loop
 //! around the step (woken by robot/state, the flange reference from sensors/mocap, nothing
 //! in monitor mode) is the solvers' shared shell, processes/common/solver.rs.
@@ -16,6 +17,7 @@ use ipc_types::StiffnessEstimate;
 use nalgebra::Matrix6;
 use solver::{At, Solver, SolverNode, Step};
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
+use teleimp_control::hold::KhHold;
 use teleimp_control::solver_config::{CmsCdsConfig, Variant};
 use teleimp_control::stiffness::spd_6x6 as spd;
 use teleimp_control::V7;
@@ -31,6 +33,11 @@ struct CmsCds {
     params: CmsCdsParams,
     k_h: Matrix6<f64>,
     k_h_dot: Matrix6<f64>,
+    /// K_h from the estimates, or the safe stiffness (hold_k_h) while they stop; the joint
+    /// stiffness sent is blended by the same share toward hold_joint_stiffness.
+    hold: KhHold,
+    safe_share: f64,
+    hold_joint_stiffness: [f64; 7],
     state: Option<CmsCdsState>,
 }
 
@@ -40,29 +47,43 @@ impl Solver for CmsCds {
     type Config = CmsCdsConfig;
 
     fn new(ctx: &Context, cfg: &CmsCdsConfig, _: &LwrModel) -> Result<Self, Error> {
+        let start = cfg
+            .k_h()
+            .ok_or("default_k_h is not symmetric positive definite")?;
         Ok(Self {
             estimates: ctx.polled(&STIFFNESS)?,
             variant: cfg.variant,
             params: cfg.params(),
-            k_h: cfg
-                .k_h()
-                .ok_or("default_k_h is not symmetric positive definite")?,
+            k_h: start,
             k_h_dot: Matrix6::zeros(),
+            hold: KhHold::new(
+                start,
+                cfg.hold_stiffness()
+                    .ok_or("hold_k_h is not symmetric positive definite")?,
+                (cfg.stiffness_hold_after_ms * 1e6) as u64,
+                (cfg.hold_blend_s * 1e9) as u64,
+                (cfg.resume_blend_s * 1e9) as u64,
+            ),
+            safe_share: 0.0,
+            hold_joint_stiffness: cfg.hold_joint_stiffness,
             state: None,
         })
     }
 
-    /// The newest estimate, if it is usable; else the last one is kept.
+    /// The newest estimate, if it is usable (else none came this tick), through the hold.
     fn update_inputs(&mut self) -> Result<(), Error> {
-        if let Some(e) = self.estimates.latest()? {
-            if let Some(k) = spd(&e.k_h) {
-                self.k_h = k;
-                self.k_h_dot =
-                    Matrix6::from_row_slice(&e.k_h_dot)
-                        .map(|v| if v.is_finite() { v } else { 0.0 });
-            }
-        }
+        let estimate = self.estimates.latest()?.and_then(|e| {
+            let k_dot = Matrix6::from_row_slice(&e.k_h_dot);
+            spd(&e.k_h).map(|k| (k, k_dot.map(|v| if v.is_finite() { v } else { 0.0 })))
+        });
+        let tracked = self.hold.update(ipc_types::monotonic_ns(), estimate);
+        (self.k_h, self.k_h_dot) = (tracked.k_h, tracked.k_h_dot);
+        self.safe_share = tracked.safe_share;
         Ok(())
+    }
+
+    fn stiffness_hold(&self) -> Option<(bool, u64)> {
+        Some((self.hold.holding(), self.hold.holds()))
     }
 
     /// K_s is computed once, when the robot enters command mode (eq. 6).
@@ -90,12 +111,16 @@ impl Solver for CmsCds {
             }
             Variant::CmsOnly => cms_only_step(model, data, st, q, x_d, &self.k_h, p, dt),
         }?;
+        let w = self.safe_share;
+        let k_c: [f64; 7] = st.joint_stiffness().into();
         Some(Step {
             q: step.q,
             qdot: step.qdot,
             cost: step.stiffness_error,
             k_cms: step.k_cms,
-            joint_stiffness: st.joint_stiffness().into(),
+            joint_stiffness: core::array::from_fn(|i| {
+                (1.0 - w) * k_c[i] + w * self.hold_joint_stiffness[i]
+            }),
             stiffness_error: step.stiffness_error,
             frozen: step.frozen,
         })

@@ -4,7 +4,9 @@
 //! reference, and publishes a JointTarget with the state's origin_ns, when it was woken
 //! and its compute time. The reference is the operator's wrist from sensors/mocap
 //! (teleimp_control::reference, incremental from the moment command mode began) while
-//! motion capture runs, else the pose held since then. Nothing is published in monitor
+//! motion capture runs; with no frame for `reference.hold_after_ms` (the operator's site
+//! silent: the link lost) the flange is held where it is, and the next frame resumes from
+//! there without a step. Nothing is published in monitor
 //! mode. A solver says only how it engages and how it steps ([`Solver`]).
 
 use std::path::PathBuf;
@@ -107,6 +109,11 @@ pub trait Solver: Sized {
     fn describe(&self) -> String {
         String::new()
     }
+    /// Whether the solver tracks its safe stiffness because estimates stopped, and how many
+    /// times that began (cms-cds-solver); None for a solver without stiffness input.
+    fn stiffness_hold(&self) -> Option<(bool, u64)> {
+        None
+    }
 }
 
 /// [`Node`] of any [`Solver`].
@@ -123,6 +130,10 @@ pub struct SolverNode<S: Solver> {
     data: LwrData,
     dt: f64,
     woken_ns: u64,
+    /// The newest motion-capture frame's arrival, or the start of command mode (0 in
+    /// monitor mode); after `hold_after_ns` without a frame the flange is held.
+    last_frame_ns: u64,
+    hold_after_ns: u64,
     ticks: u64,
     counters: SolverCounters,
 }
@@ -152,6 +163,8 @@ impl<S: Solver> Node for SolverNode<S> {
             dt: cfg.dt(),
             solver,
             woken_ns: 0,
+            last_frame_ns: 0,
+            hold_after_ns: (cfg.reference().hold_after_ms * 1e6) as u64,
             ticks: 0,
             counters: SolverCounters::default(),
         })
@@ -169,10 +182,16 @@ impl<S: Solver> Node for SolverNode<S> {
             return Ok(());
         };
         self.ticks += 1;
+        if let Some((holding, holds)) = self.solver.stiffness_hold() {
+            self.counters.stiffness_holding = holding as u64;
+            self.counters.stiffness_holds = holds;
+        }
         if s.fri_state != fri_state::COMMAND {
             self.solver.disengage();
             self.reference.disengage();
             self.mocap.receive_all(|_| {})?;
+            self.last_frame_ns = 0;
+            self.counters.holding = 0;
             return Ok(());
         }
         let q = V7::from(s.q_cmd);
@@ -192,11 +211,25 @@ impl<S: Solver> Node for SolverNode<S> {
             self.counters.skipped += 1;
             return Ok(());
         }
-        // The operator's reference while motion capture runs, else hold.
+        // The operator's reference while motion capture runs; the flange held where it is
+        // (the measured q: a soft robot lags its command, which a hold at q_cmd would
+        // finish) when the operator's site has been silent for hold_after_ms.
         let reference = &mut self.reference;
-        self.mocap.receive_all(|f| {
+        let frames = self.mocap.receive_all(|f| {
             reference.feed(&f.wrist_pose, f.valid_mask & mocap_valid::WRIST != 0);
         })?;
+        if frames > 0 || self.last_frame_ns == 0 {
+            self.last_frame_ns = self.woken_ns;
+        }
+        if !reference.holding()
+            && self.woken_ns.saturating_sub(self.last_frame_ns) > self.hold_after_ns
+        {
+            forward_kinematics(model, data, &V7::from(s.q));
+            reference.hold(frame_pose(model, data, model.tip));
+            self.counters.holds += 1;
+        }
+        self.counters.holding = reference.holding() as u64;
+        self.counters.held_ticks += reference.holding() as u64;
         let Some(x_d) = reference.x_d() else {
             return Ok(());
         };

@@ -6,7 +6,9 @@
 //! - [`switch`]: the priority-based soft switch between them (eq. 16-17);
 //! - [`baseline`]: the original Tele-Impedance Cartesian stiffness law;
 //! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18);
-//! - [`reference`]: the operator's wrist pose mapped to the desired flange pose;
+//! - [`reference`]: the operator's wrist pose mapped to the desired flange pose, held
+//!   while the operator's site is silent;
+//! - [`hold`]: the K_h tracked when estimates may stop: the safe stiffness, blended;
 //! - [`limits`]: the share of a null-space step that keeps every joint inside its limits;
 //! - [`task`]: both solvers for a task of fewer DoF (the peg's axis free: 2 DoF of
 //!   redundancy), beyond the paper;
@@ -18,6 +20,7 @@
 
 pub mod baseline;
 pub mod cms_cds;
+pub mod hold;
 pub mod limits;
 pub mod min_effort;
 pub mod reference;

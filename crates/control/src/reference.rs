@@ -229,6 +229,9 @@ pub struct ReferenceConfig {
     pub cutoff_hz: f64,
     /// Rate of the mocap stream, Hz.
     pub rate_hz: f64,
+    /// With no motion-capture frame for this long (the operator's site silent), the
+    /// flange is held where it is until frames come again, ms.
+    pub hold_after_ms: f64,
 }
 
 impl Default for ReferenceConfig {
@@ -241,6 +244,7 @@ impl Default for ReferenceConfig {
             incremental: r.incremental,
             cutoff_hz: r.cutoff_hz,
             rate_hz: r.rate_hz,
+            hold_after_ms: 100.0,
         }
     }
 }
@@ -265,6 +269,12 @@ impl ReferenceConfig {
                 "need 0 < cutoff_hz < rate_hz / 2".into(),
             ));
         }
+        if !(self.hold_after_ms >= 1000.0 / self.rate_hz && self.hold_after_ms <= 60_000.0) {
+            return Err((
+                "reference.hold_after_ms",
+                "must be within one mocap period (1000 / rate_hz) and 60000 ms".into(),
+            ));
+        }
         let [r, p, y] = self.rotation_rpy;
         Ok(Registration {
             rotation: UnitQuaternion::from_euler_angles(r, p, y),
@@ -285,6 +295,8 @@ impl ReferenceConfig {
 pub struct SolverReference {
     reference: TeleopReference,
     anchor: Option<Isometry3<f64>>,
+    /// The pose held while the operator's site is silent ([`SolverReference::hold`]).
+    held: Option<Isometry3<f64>>,
 }
 
 impl SolverReference {
@@ -292,13 +304,32 @@ impl SolverReference {
         Self {
             reference: TeleopReference::new(registration),
             anchor: None,
+            held: None,
         }
     }
 
     /// Monitor mode: the anchor and the reference's anchors are forgotten.
     pub fn disengage(&mut self) {
         self.anchor = None;
+        self.held = None;
         self.reference.disengage();
+    }
+
+    /// The operator's site went silent (no motion-capture frame for a while: the link
+    /// between the sites lost, motion capture stopped): x_d is `flange` (where the robot
+    /// is) until a frame with the wrist seen comes. That frame re-anchors the incremental
+    /// scheme at `flange`, so the operator's motion during the silence never reaches the
+    /// robot as a step (the absolute scheme goes back to the wrist's pose: a step).
+    /// Ignored before the anchor is taken.
+    pub fn hold(&mut self, flange: Isometry3<f64>) {
+        if self.anchor.is_some() && self.held.is_none() {
+            self.held = Some(flange);
+        }
+    }
+
+    /// Whether x_d is held ([`SolverReference::hold`]).
+    pub fn holding(&self) -> bool {
+        self.held.is_some()
     }
 
     /// The anchor, taken from `engage` (the solver engages and gives the flange pose it
@@ -321,13 +352,76 @@ impl SolverReference {
     /// A motion-capture frame (wrist pose row-major, whether the wrist was seen); ignored
     /// before the anchor is taken.
     pub fn feed(&mut self, wrist_4x4: &[f64; 16], seen: bool) {
+        if let Some(held) = self.held {
+            if !(seen && wrist_pose(wrist_4x4).is_some()) {
+                return;
+            }
+            // Resume from the held pose: a new anchor, the filters restarted there.
+            self.held = None;
+            self.anchor = Some(held);
+            self.reference.disengage();
+        }
         if let Some(anchor) = self.anchor {
             self.reference.feed(wrist_4x4, seen, &anchor);
         }
     }
 
-    /// The desired flange pose: the reference, else the anchor; None before the anchor.
+    /// The desired flange pose: the held pose, else the reference, else the anchor; None
+    /// before the anchor.
     pub fn x_d(&self) -> Option<Isometry3<f64>> {
-        self.anchor.map(|a| self.reference.current().unwrap_or(a))
+        self.held
+            .or_else(|| self.anchor.map(|a| self.reference.current().unwrap_or(a)))
+    }
+}
+
+#[cfg(test)]
+mod hold_tests {
+    use super::*;
+
+    fn wrist(x: f64) -> [f64; 16] {
+        [
+            1.0, 0.0, 0.0, x, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+        ]
+    }
+
+    #[test]
+    fn a_hold_keeps_the_flange_and_resumes_from_it_without_a_step() {
+        let mut r = SolverReference::new(Registration::default());
+        let flange = Isometry3::translation(0.5, 0.0, 0.4);
+        r.anchor(|| Some(flange));
+        for i in 0..200 {
+            r.feed(&wrist(i as f64 * 1e-4), true);
+        }
+        let before = r.x_d().unwrap();
+        assert!(before.translation.x > 0.51);
+        // Silent: held where the robot is (here 1 mm behind the reference).
+        let here = Isometry3::translation(before.translation.x - 1e-3, 0.0, 0.4);
+        r.hold(here);
+        assert!(r.holding());
+        assert_eq!(r.x_d(), Some(here));
+        // A frame without the wrist does not end the hold.
+        r.feed(&wrist(0.3), false);
+        assert_eq!(r.x_d(), Some(here));
+        // The operator moved 0.28 m meanwhile: the first frame resumes at `here`, and the
+        // reference moves only with the motion after it.
+        r.feed(&wrist(0.3), true);
+        assert!(!r.holding());
+        assert!((r.x_d().unwrap().translation.vector - here.translation.vector).norm() < 1e-12);
+        for _ in 0..400 {
+            r.feed(&wrist(0.31), true);
+        }
+        let moved = r.x_d().unwrap().translation.x - here.translation.x;
+        assert!((moved - 0.01).abs() < 1e-6, "{moved}");
+    }
+
+    #[test]
+    fn no_hold_before_the_anchor_and_none_after_disengaging() {
+        let mut r = SolverReference::new(Registration::default());
+        r.hold(Isometry3::identity());
+        assert!(!r.holding() && r.x_d().is_none());
+        r.anchor(|| Some(Isometry3::identity()));
+        r.hold(Isometry3::translation(1.0, 0.0, 0.0));
+        r.disengage();
+        assert!(!r.holding());
     }
 }

@@ -107,6 +107,17 @@ pub struct CmsCdsConfig {
     pub dt: f64,
     /// The operator's wrist (sensors/mocap) -> desired flange pose.
     pub reference: ReferenceConfig,
+    /// With no estimator/stiffness sample for this long (the operator's site silent), K_h
+    /// goes to hold_k_h (the safe stiffness, 6x6 rows, SPD), blended over
+    /// hold_blend_s, and back over resume_blend_s when estimates come again; ms and s.
+    pub stiffness_hold_after_ms: f64,
+    pub hold_k_h: [[f64; 6]; 6],
+    /// The joint stiffness sent while held (blended in and out with K_h), Nm/rad: k_cms
+    /// follows K_h only as fast as CDS allows, too slowly to stop a robot that was moving
+    /// softly within a millimetre.
+    pub hold_joint_stiffness: [f64; 7],
+    pub hold_blend_s: f64,
+    pub resume_blend_s: f64,
 }
 
 impl Default for CmsCdsConfig {
@@ -121,6 +132,11 @@ impl Default for CmsCdsConfig {
             payload: PayloadConfig::default(),
             dt: 0.001,
             reference: ReferenceConfig::default(),
+            stiffness_hold_after_ms: 100.0,
+            hold_k_h: crate::stiffness::HOLD_K_H,
+            hold_joint_stiffness: [1000.0; 7],
+            hold_blend_s: 0.01,
+            resume_blend_s: 0.5,
         }
     }
 }
@@ -146,6 +162,36 @@ impl Validate for CmsCdsConfig {
                 "must be symmetric positive definite",
             ));
         }
+        if !(self.stiffness_hold_after_ms >= 1.0 && self.stiffness_hold_after_ms <= 60_000.0) {
+            return Err(Invalid::new(
+                "stiffness_hold_after_ms",
+                "must be within 1..=60000 ms",
+            ));
+        }
+        if self.hold_stiffness().is_none() {
+            return Err(Invalid::new(
+                "hold_k_h",
+                "must be symmetric positive definite",
+            ));
+        }
+        if !self
+            .hold_joint_stiffness
+            .iter()
+            .all(|k| (0.0..=teleimp_fri::limits::JOINT_STIFFNESS).contains(k))
+        {
+            return Err(Invalid::new(
+                "hold_joint_stiffness",
+                "each must be within 0..=5000 Nm/rad",
+            ));
+        }
+        for (key, v) in [
+            ("hold_blend_s", self.hold_blend_s),
+            ("resume_blend_s", self.resume_blend_s),
+        ] {
+            if !(0.001..=10.0).contains(&v) {
+                return Err(Invalid::new(key, "must be within 0.001..=10 s"));
+            }
+        }
         common(&self.payload, &self.reference, self.dt)
     }
 }
@@ -154,6 +200,11 @@ impl CmsCdsConfig {
     /// The configured K_h, if symmetric positive definite.
     pub fn k_h(&self) -> Option<M6> {
         spd(self.default_k_h.as_flattened().try_into().ok()?)
+    }
+
+    /// The safe stiffness held while estimates stop, if symmetric positive definite.
+    pub fn hold_stiffness(&self) -> Option<M6> {
+        spd(self.hold_k_h.as_flattened().try_into().ok()?)
     }
 
     /// The step's parameters.

@@ -65,15 +65,23 @@ pub fn block_weights(lin: f64, coupling: f64, rot: f64) -> Vect {
 /// The human stiffness used while no estimator publishes (the solvers' and the Cartesian
 /// baseline's default): translational 800 N/m, rotational 20 Nm/rad, no coupling (the
 /// paper's orders of magnitude), rows of 6.
-pub const DEFAULT_K_H: [[f64; 6]; 6] = {
+pub const DEFAULT_K_H: [[f64; 6]; 6] = diagonal_k_h(800.0, 20.0);
+
+/// The safe stiffness CMS-CDS holds while the operator's site is silent (cms_cds.toml
+/// hold_k_h): 3000 N/m translational, 60 Nm/rad rotational, a firm human grip, so that a
+/// robot moving softly with a relaxed operator stops where it is.
+pub const HOLD_K_H: [[f64; 6]; 6] = diagonal_k_h(3000.0, 60.0);
+
+/// A diagonal 6x6 stiffness: `translational` N/m on x y z, `rotational` Nm/rad about them.
+const fn diagonal_k_h(translational: f64, rotational: f64) -> [[f64; 6]; 6] {
     let mut k = [[0.0; 6]; 6];
     let mut i = 0;
     while i < 6 {
-        k[i][i] = if i < 3 { 800.0 } else { 20.0 };
+        k[i][i] = if i < 3 { translational } else { rotational };
         i += 1;
     }
     k
-};
+}
 
 /// A 6x6 stiffness from outside (a sample, a file), row-major, if it is usable: finite,
 /// symmetric and positive definite.
