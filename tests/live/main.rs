@@ -26,4 +26,5 @@ mod solvers_live;
 mod supervisor_critical;
 mod supervisor_health;
 mod supervisor_lock;
+mod two_sites_live;
 mod viz_live;

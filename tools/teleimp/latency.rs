@@ -23,11 +23,12 @@ use clap::{Args, ValueEnum};
 use iceoryx2::prelude::CallbackProgression;
 use ipc_types::schema::Described;
 use ipc_types::services::{
-    ServiceSpec, HEARTBEAT, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP, TRACE_ROBOT,
+    ServiceSpec, ALL, HEARTBEAT, LINK_ARRIVALS, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP,
+    TRACE_ROBOT,
 };
 use ipc_types::{
-    command_flags as cf, monotonic_ns, robot_trace_flags as tf, Heartbeat, JointTarget, LoopTrace,
-    RobotSimCounters, RobotTrace,
+    command_flags as cf, monotonic_ns, robot_trace_flags as tf, Heartbeat, JointTarget,
+    LinkArrival, LoopTrace, RobotSimCounters, RobotTrace,
 };
 use serde::Serialize;
 use teleimp_runtime::{shutdown, Context};
@@ -122,6 +123,27 @@ pub struct Report {
     pub baseline_p99_9_us: Option<f64>,
     pub ratio_p50: Option<f64>,
     pub ratio_p99_9: Option<f64>,
+    /// The samples that crossed the link from the other site (link/arrivals), per
+    /// service; None on a graph of one site.
+    pub link: Option<BTreeMap<String, LinkView>>,
+}
+
+/// One crossing service's samples over the window, on this host's clock (the other
+/// host's stamps moved by the measured offset; samples before the clocks were
+/// synchronised are left out).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LinkView {
+    pub samples: usize,
+    pub unsynchronised: usize,
+    /// Published on the other site -> arrived here.
+    pub transit: Stats,
+    /// Its origin (the measurement it was computed from: the EMG sample of an estimate) ->
+    /// the first command sent to the robot after it arrived.
+    pub origin_to_command: Stats,
+    /// The clock estimate's round trip and offset (the other host minus this one) at the
+    /// window's end, us.
+    pub round_trip_us: f64,
+    pub offset_us: f64,
 }
 
 /// The hops of one tick, in loop order: (name, start, end); a hop counts where both
@@ -230,6 +252,54 @@ pub struct Window {
     pub targets: [Vec<JointTarget>; 2],
     /// robot-sim heartbeats (first, last) per pid, for a robot-sim without trace/robot.
     pub sim_heartbeats: BTreeMap<u64, (Heartbeat, Heartbeat)>,
+    /// link/arrivals (a site of a graph of two).
+    pub arrivals: Vec<LinkArrival>,
+}
+
+/// The crossing services' views (None without arrivals): each arrival against the first
+/// answer fri-bridge sent after it (trace/loop's sent_ns, sorted by the loop's order).
+fn link_views(w: &Window) -> Option<BTreeMap<String, LinkView>> {
+    if w.arrivals.is_empty() {
+        return None;
+    }
+    let sent: Vec<u64> = w.loops.iter().map(|t| t.sent_ns).collect();
+    let mut per: BTreeMap<String, (LinkView, Vec<u64>, Vec<u64>)> = BTreeMap::new();
+    for a in &w.arrivals {
+        let name = ALL
+            .get(a.service as usize)
+            .map_or("unknown", |s| s.name)
+            .to_string();
+        let (view, transit, to_command) = per.entry(name).or_default();
+        view.samples += 1;
+        if a.round_trip_ns == 0 {
+            view.unsynchronised += 1;
+            continue;
+        }
+        let estimate = teleimp_runtime::peer_clock::Estimate {
+            offset_ns: a.offset_ns,
+            round_trip_ns: a.round_trip_ns,
+        };
+        transit.push(
+            a.header
+                .stamp_ns
+                .saturating_sub(estimate.to_here(a.sample_stamp_ns)),
+        );
+        let next = sent.partition_point(|&t| t < a.header.stamp_ns);
+        if let (Some(&command), true) = (sent.get(next), a.header.origin_ns != 0) {
+            to_command.push(command.saturating_sub(a.header.origin_ns));
+        }
+        (view.round_trip_us, view.offset_us) =
+            (a.round_trip_ns as f64 / 1e3, a.offset_ns as f64 / 1e3);
+    }
+    Some(
+        per.into_iter()
+            .map(|(name, (mut v, transit, to_command))| {
+                v.transit = Stats::of(transit);
+                v.origin_to_command = Stats::of(to_command);
+                (name, v)
+            })
+            .collect(),
+    )
 }
 
 /// Turns a window into its report (pure: unit-tested below).
@@ -330,6 +400,7 @@ pub fn summarize(w: &Window, baseline: Option<Stats>) -> Report {
             r.drops_to_monitor += delta(a.drops_to_monitor, b.drops_to_monitor);
         }
     }
+    r.link = link_views(w);
     if let Some(b) = baseline {
         r.baseline_p50_us = Some(b.p50_us);
         r.baseline_p99_9_us = Some(b.p99_9_us);
@@ -373,6 +444,7 @@ fn collect(
         ctx.polled::<JointTarget>(&SOLVER_CMS_CDS)?,
     ];
     let heartbeats = ctx.polled::<Heartbeat>(&HEARTBEAT)?;
+    let arrivals = ctx.polled::<LinkArrival>(&LINK_ARRIVALS)?;
     let waitset = ctx.waitset()?;
     let _tick = waitset
         .attach_interval(Duration::from_millis(10))
@@ -425,6 +497,11 @@ fn collect(
                 }
             })?;
         }
+        arrivals.receive_all(|a| {
+            if a.header.stamp_ns >= start {
+                w.arrivals.push(*a)
+            }
+        })?;
         heartbeats.receive_all(|h| {
             if h.name() == "robot-sim" {
                 w.sim_heartbeats
@@ -520,6 +597,17 @@ fn print_report(r: &Report) {
              heartbeats if any",
             r.late, r.missing
         ),
+    }
+    for (name, v) in r.link.iter().flatten() {
+        println!(
+            "link: {name} from the other site: {} samples ({} before the clocks were              synchronised); clock round trip {:.0} us, offset {:+.0} us",
+            v.samples, v.unsynchronised, v.round_trip_us, v.offset_us
+        );
+        row("  published there -> arrived here", &v.transit);
+        row(
+            "  its origin there -> next command sent here",
+            &v.origin_to_command,
+        );
     }
     if let Some(b) = &r.baseline {
         row("baseline: iceoryx2 ping-pong round trip", b);

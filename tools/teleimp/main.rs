@@ -11,6 +11,7 @@ mod control;
 mod estimate;
 mod experiment;
 mod latency;
+mod link;
 mod model;
 mod progress;
 mod record;
@@ -31,6 +32,10 @@ struct Cli {
     /// Graph prefix: service-name prefix and iceoryx2 file prefix of the graph.
     #[arg(long, global = true, env = ipc_types::services::PREFIX_ENV, default_value = "")]
     prefix: String,
+    /// Site of a graph split over two sites ([graph] site: its own iceoryx2 domain), e.g.
+    /// `--site robot status` for the robot site's graph; `up` takes it from the graph file.
+    #[arg(long, global = true, env = ipc_types::services::SITE_ENV, default_value = "")]
+    site: String,
     #[command(subcommand)]
     command: Cmd,
 }
@@ -150,6 +155,13 @@ enum Cmd {
     /// plus the arm's frames, the stiffness ellipsoids and the force arrow. Layout:
     /// tools/foxglove/teleimp-layout.json.
     Viz(viz::VizArgs),
+    /// One site's end of the link between the two sites of a graph (the operator's and the
+    /// robot's, configs/graphs/operator_site.toml and robot_site.toml): relays the services
+    /// of the link file ([graph] link) to and from the other site over zenoh, with
+    /// iceoryx2's own tunnel, each with its ipc-types QoS. Also measures the other host's
+    /// clock offset and the round trip (link/clock), and reports every sample that arrives
+    /// with its delay (link/arrivals, shown by `teleimp latency`).
+    Link(link::LinkArgs),
 }
 
 /// Runs `f` with a short-lived node of the CLI in the graph `prefix`, then, with that node
@@ -171,8 +183,18 @@ pub fn with_node<T>(
     result
 }
 
+/// Makes `site` the process's site: every iceoryx2 domain it opens, and its children's, is
+/// that site's (teleimp_runtime::iceoryx_config reads it from the environment).
+fn enter_site(site: &str) -> Result<(), String> {
+    ipc_types::services::validate_site(site)?;
+    // Before any thread is started: nothing reads the environment concurrently.
+    std::env::set_var(ipc_types::services::SITE_ENV, site);
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     ipc_types::services::validate_prefix(&cli.prefix)?;
+    enter_site(&cli.site)?;
     match cli.command {
         Cmd::Up {
             graph,
@@ -180,10 +202,33 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             port_offset,
         } => {
             let g = graph::load(graph.as_deref(), port_offset)?;
+            let site = &g.settings.site;
+            if !cli.site.is_empty() && !site.is_empty() && cli.site != *site {
+                return Err(format!(
+                    "--site {}, but {} is the site '{site}'",
+                    cli.site,
+                    g.origin.display()
+                )
+                .into());
+            }
+            if !site.is_empty() {
+                enter_site(site)?;
+            }
             if check {
                 println!("{}: ok", g.origin.display());
                 for (p, bin) in &g.processes {
                     println!("  {:<20} {} {}", p.name, bin.display(), p.args.join(" "));
+                }
+                if let Some(link) = &g.link {
+                    println!(
+                        "  site '{site}' of {}, linked to '{}':",
+                        link.origin.display(),
+                        link.other(site)
+                    );
+                    for c in &link.services {
+                        let way = if c.from == *site { "out" } else { "in " };
+                        println!("    {way} {} (from {})", c.spec.name, c.from);
+                    }
                 }
                 return Ok(());
             }
@@ -223,6 +268,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Cmd::Model(args) => model::model(args),
         Cmd::Record(args) => record::run(args, &cli.prefix),
         Cmd::Viz(args) => viz::run(args, &cli.prefix),
+        Cmd::Link(args) => link::run(args, &cli.prefix),
         Cmd::Replay(args) => replay::run(args, &cli.prefix),
     }
 }

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use ipc_types::services::HEARTBEAT;
 use ipc_types::Heartbeat;
-use teleimp_runtime::{iceoryx_config, release_domain, Context, Subscriber};
+use teleimp_runtime::{release_domain, Context, Subscriber};
 
 pub const TELEIMP: &str = env!("CARGO_BIN_EXE_teleimp");
 pub const ROBOT_SIM: &str = env!("CARGO_BIN_EXE_robot-sim");
@@ -41,6 +41,15 @@ pub fn unique_prefix(tag: &str) -> String {
 /// A UDP port on 127.0.0.1 that was free a moment ago.
 pub fn free_udp_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap()
@@ -273,6 +282,15 @@ impl Supervisor {
     /// As [`Supervisor::start`], run through `wrapper` (a program and its arguments that
     /// then runs teleimp, e.g. setpriv); empty: teleimp itself.
     pub fn start_via(wrapper: &[&str], graph: &Path, prefix: &str) -> Self {
+        Self::start_full(wrapper, graph, prefix, &[])
+    }
+
+    /// As [`Supervisor::start`], with more arguments of `teleimp up` (e.g. --port-offset).
+    pub fn start_with(graph: &Path, prefix: &str, up_args: &[&str]) -> Self {
+        Self::start_full(&[], graph, prefix, up_args)
+    }
+
+    fn start_full(wrapper: &[&str], graph: &Path, prefix: &str, up_args: &[&str]) -> Self {
         let mut command = match wrapper.split_first() {
             Some((program, args)) => {
                 let mut c = Command::new(program);
@@ -283,6 +301,7 @@ impl Supervisor {
         };
         let mut child = command
             .args(["up", "--prefix", prefix])
+            .args(up_args)
             .arg(graph)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -360,22 +379,36 @@ pub struct Observer {
     // Field order: the subscriber must go before the node.
     ports: Option<(Subscriber<Heartbeat>, Context)>,
     prefix: String,
+    site: String,
     pub latest: HashMap<String, Heartbeat>,
 }
 
 impl Observer {
     pub fn new(prefix: &str) -> Self {
-        let ctx = Context::without_signal_handler(
+        Self::in_site(prefix, "")
+    }
+
+    /// The observer of one site of a graph of two (its own iceoryx2 domain).
+    pub fn in_site(prefix: &str, site: &str) -> Self {
+        let config = teleimp_runtime::site_config(prefix, site).unwrap();
+        let ctx = Context::in_domain(
             &format!("test-observer-{}", std::process::id()),
             prefix,
+            &config,
         )
         .unwrap();
         let sub = ctx.subscriber(&HEARTBEAT).unwrap();
         Self {
             ports: Some((sub, ctx)),
             prefix: prefix.to_string(),
+            site: site.to_string(),
             latest: HashMap::new(),
         }
+    }
+
+    /// The observer's node, to open more subscribers in its domain.
+    pub fn context(&self) -> &Context {
+        &self.ports.as_ref().unwrap().1
     }
 
     pub fn poll(&mut self) {
@@ -419,7 +452,7 @@ impl Observer {
 impl Drop for Observer {
     fn drop(&mut self) {
         self.ports = None;
-        if let Ok(config) = iceoryx_config(&self.prefix) {
+        if let Ok(config) = teleimp_runtime::site_config(&self.prefix, &self.site) {
             let _ = release_domain(&config);
         }
     }
