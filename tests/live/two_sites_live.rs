@@ -54,7 +54,10 @@ struct Proxy {
 impl Proxy {
     fn start(listen: u16, target: u16) -> Self {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/link-proxy/proxy.py");
-        let mut child = Command::new("python3")
+        // On CPU 0, away from the robot loop's CPU 1: it stands in for the network between
+        // two hosts, and its loopback traffic is kernel work no priority defers.
+        let mut child = Command::new("taskset")
+            .args(["-c", "0", "python3"])
             .arg(script)
             .args([
                 "--listen",

@@ -101,7 +101,10 @@ run_two() {  # NAME CONNECT_OFFSET
 }
 
 echo "two sites through the proxy ($delay +- $jitter ms), $seconds s" >&2
-python3 "$root/tools/link-proxy/proxy.py" --listen $((7447 + offset)) \
+# The proxy stands in for the network between two hosts: on CPU 0, away from the robot
+# loop's CPU 1 (its loopback TCP traffic is kernel work that no priority defers; on CPU 1 it
+# made robot-sim's own wake-ups late 2296 times a minute).
+taskset -c 0 python3 "$root/tools/link-proxy/proxy.py" --listen $((7447 + offset)) \
     --target $((7447 + operator_offset)) --delay-ms "$delay" --jitter-ms "$jitter" \
     > "$out/proxy.log" 2>&1 &
 proxy=$!
