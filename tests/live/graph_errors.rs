@@ -126,3 +126,54 @@ fn every_shipped_graph_checks() {
     // And the embedded default.
     assert!(teleimp("check", &["up", "--check"]).status.success());
 }
+
+#[test]
+fn a_graph_of_two_sites_is_checked_with_its_link_file() {
+    let link = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs/graphs/two_sites.link.toml")
+        .display()
+        .to_string();
+    let emg = format!("[[process]]\nname = \"emg-acquisition\"\nbinary = \"{EMG_ACQUISITION}\"\n");
+    let link_process = format!(
+        "[[process]]\nname = \"link\"\nbinary = \"{TELEIMP}\"\nargs = [\"link\", \"--listen\", \
+         \"tcp/127.0.0.1:7447\"]\n"
+    );
+    for (graph, key, says) in [
+        // A link without the graph's site.
+        (
+            format!("[graph]\nlink = \"{link}\"\n{emg}{link_process}"),
+            "graph.site",
+            "operator or robot",
+        ),
+        // A site the link file does not know.
+        (
+            format!("[graph]\nsite = \"lab\"\nlink = \"{link}\"\n{emg}{link_process}"),
+            "graph.site",
+            "'lab' is not a site",
+        ),
+        // A link file but no process to carry it.
+        (
+            format!("[graph]\nsite = \"operator\"\nlink = \"{link}\"\n{emg}"),
+            "process",
+            "no process runs `teleimp link`",
+        ),
+        // `teleimp link` without a link file.
+        (
+            format!("[graph]\nsite = \"operator\"\n{emg}{link_process}"),
+            "process[1]",
+            "needs [graph] link",
+        ),
+        // A link file that is not there.
+        (
+            format!(
+                "[graph]\nsite = \"operator\"\nlink = \"nowhere.link.toml\"\n{emg}{link_process}"
+            ),
+            "graph.link",
+            "nowhere.link.toml",
+        ),
+    ] {
+        let stderr = up_fails(&graph, "site");
+        assert!(stderr.contains(key), "key {key} not named: {stderr}");
+        assert!(stderr.contains(says), "'{says}' not said: {stderr}");
+    }
+}
