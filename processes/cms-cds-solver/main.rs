@@ -36,7 +36,6 @@ struct CmsCds {
     /// K_h from the estimates, or the safe stiffness (hold_k_h) while they stop; the joint
     /// stiffness sent is blended by the same share toward hold_joint_stiffness.
     hold: KhHold,
-    safe_share: f64,
     hold_joint_stiffness: [f64; 7],
     state: Option<CmsCdsState>,
 }
@@ -64,7 +63,6 @@ impl Solver for CmsCds {
                 (cfg.hold_blend_s * 1e9) as u64,
                 (cfg.resume_blend_s * 1e9) as u64,
             ),
-            safe_share: 0.0,
             hold_joint_stiffness: cfg.hold_joint_stiffness,
             state: None,
         })
@@ -78,7 +76,6 @@ impl Solver for CmsCds {
         });
         let tracked = self.hold.update(ipc_types::monotonic_ns(), estimate);
         (self.k_h, self.k_h_dot) = (tracked.k_h, tracked.k_h_dot);
-        self.safe_share = tracked.safe_share;
         Ok(())
     }
 
@@ -111,7 +108,7 @@ impl Solver for CmsCds {
             }
             Variant::CmsOnly => cms_only_step(model, data, st, q, x_d, &self.k_h, p, dt),
         }?;
-        let w = self.safe_share;
+        let w = self.hold.safe_share();
         let k_c: [f64; 7] = st.joint_stiffness().into();
         Some(Step {
             q: step.q,

@@ -107,7 +107,7 @@ pub fn run(args: LinkArgs, prefix: &str) -> Result<(), Error> {
         if c.from == site {
             exported.push(t);
         } else {
-            imported.push((index, t, SeqCheck::default()));
+            imported.push((index, t, tap::SeqGaps::default()));
         }
     }
     let clock_out = ctx.publisher::<LinkClock>(&LINK_CLOCK)?;
@@ -123,13 +123,12 @@ pub fn run(args: LinkArgs, prefix: &str) -> Result<(), Error> {
         .map_err(|e| format!("cannot create the tunnel's node: {e:?}"))?;
     let carrier = ZenohCarrier::create(zenoh_config(&args.listen, &args.connect)?)
         .map_err(|e| format!("cannot open the zenoh session: {e:?}"))?;
-    let mut names: Vec<String> = plan
+    let mut crossing: Vec<String> = plan
         .services
         .iter()
         .map(|c| full_name(prefix, &c.spec))
         .collect();
-    names.push(full_name(prefix, &LINK_CLOCK));
-    let crossing = names.clone();
+    crossing.push(full_name(prefix, &LINK_CLOCK));
     let mut link = Link::new(node, Tunnel::new(carrier, &config))
         .with_filter(move |n: &ServiceName| crossing.iter().any(|c| c == n.as_str()));
     let wake = link
@@ -235,7 +234,7 @@ pub fn run(args: LinkArgs, prefix: &str) -> Result<(), Error> {
         for (index, t, seq) in imported.iter_mut() {
             let mut failed = None;
             c.imported += t.drain(&mut |publisher, h, _| {
-                seq.check(publisher, h.seq, &mut c);
+                seq.check(publisher, h.seq);
                 let mut a = LinkArrival {
                     service: *index,
                     sample_seq: h.seq,
@@ -255,6 +254,9 @@ pub fn run(args: LinkArgs, prefix: &str) -> Result<(), Error> {
                 return Err(e.into());
             }
         }
+        (c.gaps, c.reordered) = imported
+            .iter()
+            .fold((0, 0), |(m, o), (_, _, s)| (m + s.missing, o + s.older));
         c.synchronised = estimate.is_some() as u64;
         if let Some(e) = estimate {
             c.round_trip_us = e.round_trip_ns / 1000;
@@ -283,26 +285,6 @@ fn link_of_graph() -> Result<PathBuf, Error> {
         .link
         .ok_or_else(|| format!("{}: no [graph] link", graph.display()))?;
     Ok(link.origin)
-}
-
-/// Per publisher, the next sequence number expected of an imported service.
-#[derive(Default)]
-struct SeqCheck {
-    next: std::collections::HashMap<u128, u64>,
-}
-
-impl SeqCheck {
-    fn check(&mut self, publisher: u128, seq: u64, c: &mut LinkCounters) {
-        if let Some(&next) = self.next.get(&publisher) {
-            if seq > next {
-                c.gaps += seq - next;
-            } else if seq < next {
-                c.reordered += 1;
-                return;
-            }
-        }
-        self.next.insert(publisher, seq + 1);
-    }
 }
 
 /// A zenoh endpoint `proto/address[#config]`: its address must be loopback unless
@@ -378,16 +360,6 @@ mod tests {
         assert!(check_endpoint("tcp/robot.lab:7447", false).is_err());
         assert!(check_endpoint("carrier-pigeon/127.0.0.1:1", false).is_err());
         assert!(check_endpoint("127.0.0.1:7447", false).is_err());
-    }
-
-    #[test]
-    fn sequence_gaps_and_reordering_are_counted_per_publisher() {
-        let (mut s, mut c) = (SeqCheck::default(), LinkCounters::default());
-        for seq in [0, 1, 2, 5, 4, 6] {
-            s.check(7, seq, &mut c);
-        }
-        s.check(8, 100, &mut c);
-        assert_eq!((c.gaps, c.reordered), (2, 1));
     }
 
     #[test]

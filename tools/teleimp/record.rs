@@ -212,27 +212,17 @@ enum ToWriter {
 /// A service's tap, draining into a batch, with the gaps in each publisher's seq.
 struct SeqTap {
     tap: Box<dyn Tap>,
-    /// Last seq per publisher id.
-    last: Vec<(u128, u64)>,
-    gaps: u64,
+    seq: tap::SeqGaps,
 }
 
 impl SeqTap {
     fn drain(&mut self, tap: u32, batch: &mut Batch) -> Result<usize, IceoryxError> {
-        let (last, gaps) = (&mut self.last, &mut self.gaps);
+        let seq = &mut self.seq;
         self.tap.drain(&mut |publisher, h, bytes| {
             // Each sample's own receive time: one stamp per drain came before the samples
             // published during the drain (MCAP doctor: publish_time after log_time).
             let log_time = monotonic_ns();
-            match last.iter_mut().find(|(p, _)| *p == publisher) {
-                Some((_, prev)) => {
-                    if h.seq > *prev + 1 {
-                        *gaps += h.seq - *prev - 1;
-                    }
-                    *prev = (*prev).max(h.seq);
-                }
-                None => last.push((publisher, h.seq)),
-            }
+            seq.check(publisher, h.seq);
             let start = batch.bytes.len();
             cdr::frame_into(bytes, &mut batch.bytes);
             batch.entries.push(Entry {
@@ -248,7 +238,7 @@ impl SeqTap {
 
     /// Samples missing from the publishers' sequences so far.
     fn gaps(&self) -> u64 {
-        self.gaps
+        self.seq.missing
     }
 }
 
@@ -493,8 +483,7 @@ fn add_tap(
     let tap = SeqTap {
         tap: tap::subscribe(ctx, spec)
             .ok_or_else(|| format!("{}: no sample type {}", spec.name, spec.sample.name))??,
-        last: Vec::new(),
-        gaps: 0,
+        seq: tap::SeqGaps::default(),
     };
     let mut metadata = BTreeMap::new();
     let full = ipc_types::services::full_name(prefix, spec);

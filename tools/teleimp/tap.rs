@@ -50,3 +50,43 @@ impl SampleVisitor for Subscribe<'_> {
 pub fn subscribe(ctx: &Context, spec: &ServiceSpec) -> Option<Result<Box<dyn Tap>, IceoryxError>> {
     ipc_types::visit_sample_type(spec.sample.name, Subscribe { ctx, spec })
 }
+
+/// Per publisher, the samples missing from its sequence and the samples not newer than the
+/// newest seen (duplicates, reordering): `teleimp record`'s seq gaps, `teleimp link`'s
+/// arrivals.
+#[derive(Debug, Default)]
+pub struct SeqGaps {
+    /// The next seq expected of each publisher.
+    next: Vec<(u128, u64)>,
+    pub missing: u64,
+    pub older: u64,
+}
+
+impl SeqGaps {
+    pub fn check(&mut self, publisher: u128, seq: u64) {
+        match self.next.iter_mut().find(|(p, _)| *p == publisher) {
+            Some((_, next)) if seq < *next => self.older += 1,
+            Some((_, next)) => {
+                self.missing += seq - *next;
+                *next = seq + 1;
+            }
+            None => self.next.push((publisher, seq + 1)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_and_older_samples_are_counted_per_publisher() {
+        let mut s = SeqGaps::default();
+        for seq in [0, 1, 2, 5, 4, 6, 6] {
+            s.check(7, seq);
+        }
+        s.check(8, 100);
+        s.check(8, 101);
+        assert_eq!((s.missing, s.older), (2, 2));
+    }
+}

@@ -17,7 +17,7 @@ type M6 = Matrix6<f64>;
 /// Where K_h comes from now.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
-    /// No estimate yet: the safe stiffness, not a hold (nothing was lost).
+    /// No estimate yet: the start stiffness, not a hold (nothing was lost).
     Start,
     Live,
     Held,
@@ -98,6 +98,11 @@ impl KhHold {
         self.phase == Phase::Held
     }
 
+    /// The safe share of the last update ([`Tracked::safe_share`]).
+    pub fn safe_share(&self) -> f64 {
+        self.safe_share
+    }
+
     /// The K_h to track at `now_ns`, given this tick's new estimate (K_h, K_h_dot) if one
     /// came.
     pub fn update(&mut self, now_ns: u64, estimate: Option<(M6, M6)>) -> Tracked {
@@ -125,23 +130,22 @@ impl KhHold {
         let k_h = self.from * (1.0 - s) + to * s;
         let k_h_dot = to_dot * s + (to - self.from) * s_dot;
         self.current = k_h;
-        let held = self.phase == Phase::Held;
-        self.safe_share = match (held, self.phase) {
-            (true, _) => self.from_share + (1.0 - self.from_share) * s,
-            (false, Phase::Live) => self.from_share * (1.0 - s),
-            (false, _) => 0.0,
+        self.safe_share = match self.phase {
+            Phase::Held => self.from_share + (1.0 - self.from_share) * s,
+            Phase::Live => self.from_share * (1.0 - s),
+            Phase::Start => 0.0,
         };
         Tracked {
             k_h,
             k_h_dot,
-            holding: held,
+            holding: self.holding(),
             safe_share: self.safe_share,
         }
     }
 
     fn change(&mut self, phase: Phase, now_ns: u64) {
-        // The first estimate replaces the start's safe stiffness at once: nothing is
-        // controlled before command mode, and the live graph starts with estimates.
+        // The first estimate replaces the start stiffness at once: nothing is controlled
+        // before command mode, and the live graph starts with estimates.
         self.from = if self.phase == Phase::Start {
             self.estimate
         } else {
