@@ -11,6 +11,27 @@ use ipc_types::services::{ROBOT_COMMAND, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRAC
 use ipc_types::{command_flags as cf, fri_state, JointCommand, JointTarget, LoopTrace};
 use teleimp_runtime::{Context, Subscriber};
 
+/// The seqs of one publisher seen by a reader: how many it published over the span seen,
+/// and how many of them arrived here.
+#[derive(Default)]
+struct SeqSpan {
+    first: Option<u64>,
+    last: u64,
+    received: u64,
+}
+
+impl SeqSpan {
+    fn add(&mut self, seq: u64) {
+        self.first.get_or_insert(seq);
+        self.last = seq;
+        self.received += 1;
+    }
+
+    fn published(&self) -> u64 {
+        self.first.map_or(0, |f| self.last.saturating_sub(f) + 1)
+    }
+}
+
 fn write_graph(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
     let text = format!(
         r#"
@@ -60,24 +81,34 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     let effort: Subscriber<JointTarget> = ctx.subscriber(&SOLVER_MIN_EFFORT).unwrap();
     let cms: Subscriber<JointTarget> = ctx.subscriber(&SOLVER_CMS_CDS).unwrap();
     let sim0 = obs.fresh("robot-sim");
-    let (mut ticks, mut missed) = (0u64, 0u64);
+    // What the bridge published is counted by its seqs, what this reader caught by its
+    // samples: a reader descheduled for longer than a service's one-second buffer (a loaded
+    // 2-core CI machine) loses samples the bridge did send.
+    let mut trace_seqs = SeqSpan::default();
+    let mut effort_seqs = SeqSpan::default();
+    let mut missed = 0u64;
     let mut costs = vec![];
     let mut last_cms: Option<JointTarget> = None;
-    let mut stiffness_matches = 0u64;
+    let (mut stiffness_checked, mut stiffness_matches) = (0u64, 0u64);
     let mut cms_targets = std::collections::HashMap::new();
-    let mut previous_origin: Option<u64> = None;
+    let mut previous: Option<ipc_types::Header> = None;
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(3) {
         std::thread::sleep(Duration::from_millis(20));
         traces
             .receive_all(|t| {
                 if t.flags & cf::MIRRORED == 0 {
-                    ticks += 1;
+                    trace_seqs.add(t.header.seq);
                     missed += (t.flags & (cf::MISSED_MIN_EFFORT | cf::MISSED_CMS_CDS) != 0) as u64;
                 }
             })
             .unwrap();
-        effort.receive_all(|t| costs.push(t.cost)).unwrap();
+        effort
+            .receive_all(|t| {
+                effort_seqs.add(t.header.seq);
+                costs.push(t.cost);
+            })
+            .unwrap();
         cms.receive_all(|t| {
             cms_targets.insert(t.header.origin_ns, t.joint_stiffness);
             last_cms = Some(*t);
@@ -85,20 +116,27 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         .unwrap();
         // The bridge answers each measurement with the targets computed from the previous
         // one (its default `targets = "previous-tick"`): command n carries the K_c of the
-        // target whose origin is command n-1's measurement.
+        // target whose origin is command n-1's measurement. Checked where this reader has
+        // both commands and that target.
         commands
             .receive_all(|c| {
-                if previous_origin.is_some_and(|o| cms_targets.get(&o) == Some(&c.stiffness)) {
-                    stiffness_matches += 1;
+                if let Some(p) = previous.filter(|p| p.seq + 1 == c.header.seq) {
+                    if let Some(k) = cms_targets.get(&p.origin_ns) {
+                        stiffness_checked += 1;
+                        stiffness_matches += (*k == c.stiffness) as u64;
+                    }
                 }
-                previous_origin = Some(c.header.origin_ns);
+                previous = Some(c.header);
             })
             .unwrap();
     }
     let sim = obs.fresh("robot-sim");
+    let ticks = trace_seqs.published();
     println!(
-        "{ticks} ticks, {missed} with a solver late; C_g {:.5} -> {:.5}; k_cms {:.1}; \
-         {stiffness_matches} commands carried K_c",
+        "{ticks} ticks traced ({} of them received here), {missed} with a solver late; \
+         C_g {:.5} -> {:.5}; k_cms {:.1}; K_c carried by {stiffness_matches} of \
+         {stiffness_checked} commands checked",
+        trace_seqs.received,
         costs.first().unwrap(),
         costs.last().unwrap(),
         last_cms.unwrap().k_cms
@@ -112,18 +150,28 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         "{ticks} traces for {answered} answers"
     );
     assert!(
-        (missed as f64) < 0.05 * ticks as f64,
-        "{missed} of {ticks} ticks missed a solver"
+        trace_seqs.received > 500,
+        "only {} traces received",
+        trace_seqs.received
     );
-    assert!(costs.len() as u64 >= ticks * 9 / 10);
+    assert!(
+        (missed as f64) < 0.05 * trace_seqs.received as f64,
+        "{missed} of {} ticks missed a solver",
+        trace_seqs.received
+    );
+    assert!(
+        effort_seqs.published() >= ticks * 9 / 10,
+        "{} min-effort targets for {ticks} ticks",
+        effort_seqs.published()
+    );
     assert!(
         costs.last().unwrap() < costs.first().unwrap(),
         "min-effort did not lower C_g"
     );
     assert!(last_cms.unwrap().k_cms > 0.0);
     assert!(
-        stiffness_matches as f64 > 0.9 * ticks as f64,
-        "K_c not sent: {stiffness_matches}"
+        stiffness_checked > 500 && stiffness_matches as f64 > 0.9 * stiffness_checked as f64,
+        "K_c not sent: {stiffness_matches} of {stiffness_checked}"
     );
     assert_eq!(
         sim.counters_as::<ipc_types::RobotSimCounters>().fri_state,
