@@ -1,10 +1,16 @@
-//! The graph split over two sites (configs/graphs/operator_site.toml and robot_site.toml,
-//! as shipped), each its own iceoryx2 domain on this host, linked by their `teleimp link`
-//! over zenoh through tools/link-proxy (20 ms +- 5 ms each way on TCP, no reordering): the
-//! operator's samples arrive on the robot site in order, byte for byte, with their delay
-//! measured across the two clocks; a 2 s cut of the link makes the robot site hold the
-//! flange and the safe stiffness, and it resumes without a step; the robot never leaves
-//! command mode.
+//! The graph split over two sites (configs/graphs/operator_site.toml and robot_site.toml),
+//! each its own iceoryx2 domain, linked by their `teleimp link` over zenoh through
+//! tools/link-proxy (20 ms +- 5 ms each way on TCP, no reordering): the operator's samples
+//! arrive on the robot site in order, byte for byte, with their delay measured across the
+//! two clocks; a 2 s cut of the link makes the robot site hold the flange and the safe
+//! stiffness, and it resumes without a step; the robot never leaves command mode.
+//!
+//! The two sites are two hosts where this machine lets the test make network namespaces
+//! (root): the operator's and the robot's, each with its own loopback (the robot's 1 kHz
+//! loop on it), and between them a third where the proxy runs, joined by two veth pairs
+//! whose addresses exist only inside those namespaces; the links connect over them with
+//! --allow-remote. Elsewhere the two sites are two domains on this host's loopback, as the
+//! shipped graphs run by default; the test says which it ran.
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader};
@@ -45,6 +51,126 @@ fn robot_offset() -> u16 {
     }
 }
 
+/// Three network namespaces, made for one test and deleted with it: the operator's host,
+/// the robot's host and the network between them ("wan", where the proxy runs). veth pairs
+/// join operator-wan (192.0.2.0/30) and wan-robot (192.0.2.4/30): TEST-NET-1 addresses,
+/// which exist only inside these namespaces, so nothing leaves this machine.
+struct Namespaces {
+    operator: String,
+    wan: String,
+    robot: String,
+    made: Vec<String>,
+}
+
+impl Namespaces {
+    /// The operator's address, where its link listens.
+    const OPERATOR: &'static str = "192.0.2.1";
+    /// The proxy's address on the robot's side, where the robot's link connects.
+    const WAN_ROBOT_SIDE: &'static str = "192.0.2.6";
+
+    /// Makes the namespaces and their links, or says why they cannot be made here.
+    fn make(tag: &str) -> Result<Self, String> {
+        let mut ns = Self {
+            operator: format!("{tag}-op"),
+            wan: format!("{tag}-wan"),
+            robot: format!("{tag}-robot"),
+            made: vec![],
+        };
+        let id = std::process::id() % 100_000;
+        let (a, b, c, d) = (
+            format!("ti{id}a"),
+            format!("ti{id}b"),
+            format!("ti{id}c"),
+            format!("ti{id}d"),
+        );
+        for name in [ns.operator.clone(), ns.wan.clone(), ns.robot.clone()] {
+            ip(&["netns", "add", &name])?;
+            ns.made.push(name.clone());
+            ip(&["-n", &name, "link", "set", "lo", "up"])?;
+        }
+        let (op, wan, robot) = (ns.operator.clone(), ns.wan.clone(), ns.robot.clone());
+        for (x, x_ns, x_addr, y, y_ns, y_addr) in [
+            (&a, &op, "192.0.2.1/30", &b, &wan, "192.0.2.2/30"),
+            (&c, &robot, "192.0.2.5/30", &d, &wan, "192.0.2.6/30"),
+        ] {
+            ip(&[
+                "link", "add", x, "netns", x_ns, "type", "veth", "peer", "name", y, "netns", y_ns,
+            ])?;
+            for (dev, ns_name, addr) in [(x, x_ns, x_addr), (y, y_ns, y_addr)] {
+                ip(&["-n", ns_name, "addr", "add", addr, "dev", dev])?;
+                ip(&["-n", ns_name, "link", "set", dev, "up"])?;
+            }
+        }
+        // No routes between the two /30s and no forwarding in a new namespace: the
+        // operator's and the robot's host reach each other only through the proxy.
+        Ok(ns)
+    }
+
+    /// `ip netns exec NAME`: the wrapper that runs a program in namespace `name`.
+    fn exec(name: &str) -> Vec<String> {
+        ["ip", "netns", "exec", name].map(String::from).to_vec()
+    }
+
+    /// Bytes received on the robot's veth: what came over the "network".
+    fn robot_rx_bytes(&self) -> u64 {
+        let out = Command::new("ip")
+            .args(["netns", "exec", &self.robot, "cat"])
+            .arg(format!(
+                "/sys/class/net/ti{}c/statistics/rx_bytes",
+                std::process::id() % 100_000
+            ))
+            .output()
+            .expect("ip netns exec runs");
+        String::from_utf8_lossy(&out.stdout)
+            .trim()
+            .parse()
+            .unwrap_or(0)
+    }
+}
+
+impl Drop for Namespaces {
+    fn drop(&mut self) {
+        for name in self.made.drain(..).rev() {
+            if let Err(e) = ip(&["netns", "del", &name]) {
+                eprintln!("cannot delete network namespace {name}: {e}");
+            }
+        }
+    }
+}
+
+/// Runs `ip ARGS`; its error output if it fails.
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip")
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| format!("cannot run ip: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+/// `name` from configs/graphs with `from` replaced by `to` (which must be in it), written
+/// to `dir` next to a copy of the link file it names.
+fn graph_with(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(graph(name)).unwrap();
+    assert!(text.contains(from), "{name} no longer has '{from}'");
+    let path = dir.join(name);
+    std::fs::write(&path, text.replace(from, to)).unwrap();
+    std::fs::copy(
+        graph("two_sites.link.toml"),
+        dir.join("two_sites.link.toml"),
+    )
+    .unwrap();
+    path
+}
+
 /// The proxy between the two links, its event lines (monotonic time, words) collected.
 struct Proxy {
     guard: Guard,
@@ -52,18 +178,32 @@ struct Proxy {
 }
 
 impl Proxy {
-    fn start(listen: u16, target: u16) -> Self {
+    /// Accepts on `listen` and forwards to `target` (address, port), run through `wrapper`
+    /// (e.g. `ip netns exec NS`; empty: here).
+    fn start(wrapper: &[String], listen: (&str, u16), target: (&str, u16)) -> Self {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/link-proxy/proxy.py");
         // On CPU 0, away from the robot loop's CPU 1: it stands in for the network between
         // two hosts, and its loopback traffic is kernel work no priority defers.
-        let mut child = Command::new("taskset")
+        let mut command = match wrapper.split_first() {
+            Some((program, args)) => {
+                let mut c = Command::new(program);
+                c.args(args).arg("taskset");
+                c
+            }
+            None => Command::new("taskset"),
+        };
+        let mut child = command
             .args(["-c", "0", "python3"])
             .arg(script)
             .args([
+                "--listen-host",
+                listen.0,
                 "--listen",
-                &listen.to_string(),
+                &listen.1.to_string(),
+                "--target-host",
+                target.0,
                 "--target",
-                &target.to_string(),
+                &target.1.to_string(),
             ])
             .args(["--delay-ms", "20", "--jitter-ms", "5", "--cut-seconds", "2"])
             .stdin(Stdio::null())
@@ -128,20 +268,76 @@ fn bytes_by_seq<T: Sample>(v: &[T]) -> HashMap<u64, Vec<u8>> {
 fn the_operator_site_reaches_the_robot_site_and_a_cut_link_is_held_and_resumed() {
     let _exclusive = fri_loop_exclusive();
     let prefix = unique_prefix("two");
-    let operator_port = free_tcp_port();
-    let k = robot_offset();
-    let proxy = Proxy::start(7447 + k, operator_port);
-
-    let robot = Supervisor::start_with(
-        &graph("robot_site.toml"),
-        &prefix,
-        &["--port-offset", &k.to_string()],
-    );
-    let operator = Supervisor::start_with(
-        &graph("operator_site.toml"),
-        &prefix,
-        &["--port-offset", &(operator_port - 7447).to_string()],
-    );
+    let tmp = TempDir::new(&prefix);
+    let namespaces = match Namespaces::make(&format!("teleimp-{prefix}")) {
+        Ok(ns) => {
+            println!(
+                "two hosts: network namespaces {}, {} (the proxy) and {}",
+                ns.operator, ns.wan, ns.robot
+            );
+            Some(ns)
+        }
+        Err(why) => {
+            println!(
+                "no network namespaces here ({why}): the two sites run as two iceoryx2 \
+                 domains on this host's loopback"
+            );
+            None
+        }
+    };
+    let (proxy, robot, operator) = match &namespaces {
+        Some(ns) => {
+            // Each host has its own ports: the graphs' own, with the links' endpoints on
+            // the namespaces' addresses.
+            let link = 7447;
+            let proxy = Proxy::start(
+                &Namespaces::exec(&ns.wan),
+                (Namespaces::WAN_ROBOT_SIDE, link),
+                (Namespaces::OPERATOR, link),
+            );
+            let robot_graph = graph_with(
+                &tmp.0,
+                "robot_site.toml",
+                r#""--connect", "tcp/127.0.0.1:${ports.link}""#,
+                &format!(
+                    r#""--connect", "tcp/{}:${{ports.link}}", "--allow-remote""#,
+                    Namespaces::WAN_ROBOT_SIDE
+                ),
+            );
+            let operator_graph = graph_with(
+                &tmp.0,
+                "operator_site.toml",
+                r#""--listen", "tcp/127.0.0.1:${ports.link}""#,
+                &format!(
+                    r#""--listen", "tcp/{}:${{ports.link}}", "--allow-remote""#,
+                    Namespaces::OPERATOR
+                ),
+            );
+            let exec = |name: &str| Namespaces::exec(name);
+            let (robot_exec, operator_exec) = (exec(&ns.robot), exec(&ns.operator));
+            let robot_exec: Vec<&str> = robot_exec.iter().map(String::as_str).collect();
+            let operator_exec: Vec<&str> = operator_exec.iter().map(String::as_str).collect();
+            let robot = Supervisor::start_full(&robot_exec, &robot_graph, &prefix, &[]);
+            let operator = Supervisor::start_full(&operator_exec, &operator_graph, &prefix, &[]);
+            (proxy, robot, operator)
+        }
+        None => {
+            let operator_port = free_tcp_port();
+            let k = robot_offset();
+            let proxy = Proxy::start(&[], ("127.0.0.1", 7447 + k), ("127.0.0.1", operator_port));
+            let robot = Supervisor::start_with(
+                &graph("robot_site.toml"),
+                &prefix,
+                &["--port-offset", &k.to_string()],
+            );
+            let operator = Supervisor::start_with(
+                &graph("operator_site.toml"),
+                &prefix,
+                &["--port-offset", &(operator_port - 7447).to_string()],
+            );
+            (proxy, robot, operator)
+        }
+    };
     let mut robot_obs = Observer::in_site(&prefix, "robot");
     let op_obs = Observer::in_site(&prefix, "operator");
 
@@ -395,6 +591,16 @@ fn the_operator_site_reaches_the_robot_site_and_a_cut_link_is_held_and_resumed()
     drop(op_obs);
     down_site(&prefix, "operator", operator);
     down_site(&prefix, "robot", robot);
+    if let Some(ns) = &namespaces {
+        let rx = ns.robot_rx_bytes();
+        println!("the robot host received {rx} bytes over its veth");
+        assert!(
+            rx > 1_000_000,
+            "the sites did not talk over the namespaces' link: {rx} bytes"
+        );
+    }
+    drop(proxy);
+    drop(namespaces);
 }
 
 /// `teleimp --site SITE down` and the supervisor's successful exit.

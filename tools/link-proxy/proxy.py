@@ -71,7 +71,7 @@ class Proxy:
             a_writer.close()
             return
         try:
-            b_reader, b_writer = await asyncio.open_connection("127.0.0.1", self.args.target)
+            b_reader, b_writer = await asyncio.open_connection(self.args.target_host, self.args.target)
         except OSError:
             a_writer.close()
             return
@@ -102,7 +102,7 @@ class Proxy:
         asyncio.get_running_loop().call_later(self.args.cut_seconds, lambda: log("restored"))
 
     async def run(self):
-        server = await asyncio.start_server(self.handle, "127.0.0.1", self.args.listen)
+        server = await asyncio.start_server(self.handle, self.args.listen_host, self.args.listen)
         loop = asyncio.get_running_loop()
         loop.add_signal_handler(signal.SIGUSR1, self.cut)
         stop = asyncio.Event()
@@ -117,8 +117,12 @@ class Proxy:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--listen", type=int, required=True, help="port on 127.0.0.1 to accept on")
-    p.add_argument("--target", type=int, required=True, help="port on 127.0.0.1 to connect to")
+    p.add_argument("--listen", type=int, required=True, help="port to accept on")
+    p.add_argument("--target", type=int, required=True, help="port to connect to")
+    p.add_argument("--listen-host", default="127.0.0.1",
+                   help="address to accept on (default 127.0.0.1; the two-site test gives "
+                        "its network namespace's own)")
+    p.add_argument("--target-host", default="127.0.0.1", help="address to connect to")
     p.add_argument("--delay-ms", type=float, default=20.0)
     p.add_argument("--jitter-ms", type=float, default=5.0)
     p.add_argument("--cut-seconds", type=float, default=2.0)

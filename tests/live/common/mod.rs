@@ -290,7 +290,8 @@ impl Supervisor {
         Self::start_full(&[], graph, prefix, up_args)
     }
 
-    fn start_full(wrapper: &[&str], graph: &Path, prefix: &str, up_args: &[&str]) -> Self {
+    /// As [`Supervisor::start_via`], with more arguments of `teleimp up`.
+    pub fn start_full(wrapper: &[&str], graph: &Path, prefix: &str, up_args: &[&str]) -> Self {
         let mut command = match wrapper.split_first() {
             Some((program, args)) => {
                 let mut c = Command::new(program);
