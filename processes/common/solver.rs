@@ -5,9 +5,10 @@
 //! and its compute time. The reference is the operator's wrist from sensors/mocap
 //! (teleimp_control::reference, incremental from the moment command mode began) while
 //! motion capture runs; with no frame for `reference.hold_after_ms` (the operator's site
-//! silent: the link lost) the flange is held where it is, and the next frame resumes from
-//! there without a step. Nothing is published in monitor
-//! mode. A solver says only how it engages and how it steps ([`Solver`]).
+//! silent: the link lost) the flange is held where it is (the joint target is the measured
+//! q of that moment), and the next frame resumes from there without a step. Nothing is
+//! published in monitor mode. A solver says only how it engages and how it steps
+//! ([`Solver`]).
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -134,6 +135,10 @@ pub struct SolverNode<S: Solver> {
     /// monitor mode); after `hold_after_ns` without a frame the flange is held.
     last_frame_ns: u64,
     hold_after_ns: u64,
+    /// The measured q when the hold began and when it began: the joint target for
+    /// `hold_brake_ns`.
+    held_q: Option<(V7, u64)>,
+    hold_brake_ns: u64,
     ticks: u64,
     counters: SolverCounters,
 }
@@ -165,6 +170,8 @@ impl<S: Solver> Node for SolverNode<S> {
             woken_ns: 0,
             last_frame_ns: 0,
             hold_after_ns: (cfg.reference().hold_after_ms * 1e6) as u64,
+            held_q: None,
+            hold_brake_ns: (cfg.reference().hold_brake_ms * 1e6) as u64,
             ticks: 0,
             counters: SolverCounters::default(),
         })
@@ -191,6 +198,7 @@ impl<S: Solver> Node for SolverNode<S> {
             self.reference.disengage();
             self.mocap.receive_all(|_| {})?;
             self.last_frame_ns = 0;
+            self.held_q = None;
             self.counters.holding = 0;
             return Ok(());
         }
@@ -226,7 +234,15 @@ impl<S: Solver> Node for SolverNode<S> {
         {
             forward_kinematics(model, data, &V7::from(s.q));
             reference.hold(frame_pose(model, data, model.tip));
+            self.held_q = Some((V7::from(s.q), self.woken_ns));
             self.counters.holds += 1;
+        }
+        if !reference.holding()
+            || self
+                .held_q
+                .is_some_and(|(_, t)| self.woken_ns.saturating_sub(t) > self.hold_brake_ns)
+        {
+            self.held_q = None;
         }
         self.counters.holding = reference.holding() as u64;
         self.counters.held_ticks += reference.holding() as u64;
@@ -247,9 +263,17 @@ impl<S: Solver> Node for SolverNode<S> {
             self.counters.skipped += 1;
             return Ok(());
         };
+        // As the hold begins the target is the measured q of that moment, at once: CLIK
+        // from q_cmd, which a soft robot trails by a centimetre at speed, would bring the
+        // command back over tens of ticks while the stiffness rises, pulling the robot on
+        // meanwhile. After hold_brake_ms CLIK holds the flange there (zero task error).
+        let (q_t, qdot_t) = match self.held_q {
+            Some((q_h, _)) => (q_h, V7::zeros()),
+            None => (step.q, step.qdot),
+        };
         let mut t = JointTarget {
-            q: step.q.into(),
-            qdot: step.qdot.into(),
+            q: q_t.into(),
+            qdot: qdot_t.into(),
             cost: step.cost,
             compute_ns: now - t0,
             k_cms: step.k_cms,

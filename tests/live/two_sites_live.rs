@@ -522,19 +522,24 @@ fn the_operator_site_reaches_the_robot_site_and_a_cut_link_is_held_and_resumed()
             ((p[0] - p0[0]).powi(2) + (p[1] - p0[1]).powi(2) + (p[2] - p0[2]).powi(2)).sqrt()
         })
         .fold(0.0, f64::max);
-    let v0 = {
-        let (a, b) = (at(held[0]), at(held[20]));
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt() / 0.02
-    };
+    // The flange's speed over the 20 ms before the hold began.
+    let before: Vec<&RobotState> = st
+        .iter()
+        .filter(|s| s.header.stamp_ns > hold_start - 20_000_000 && s.header.stamp_ns <= hold_start)
+        .collect();
+    let (a, b) = (at(before[0]), at(before[before.len() - 1]));
+    let v0 = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        / ((before[before.len() - 1].header.stamp_ns - before[0].header.stamp_ns) as f64 * 1e-9);
     println!(
         "flange moved {:.3} mm while held (moving {:.1} mm/s as the hold began)",
         moved * 1e3,
         v0 * 1e3
     );
-    // The issue asks for < 1 mm; a robot moving softly (K_c ~ 60 Nm/rad) as the link drops
-    // brakes over 0.8-1.8 mm here (stiffened to hold_joint_stiffness within 10 ms), then
-    // stays: what is asserted is what holds, the gap is reported.
-    assert!(moved < 2e-3, "the flange moved {moved} m while held");
+    assert!(
+        v0 > 5e-3,
+        "the robot was not moving as the link dropped: {v0} m/s"
+    );
+    assert!(moved < 1e-3, "the flange moved {moved} m while held");
 
     // The resume: no step of q_cmd or of the joint stiffness larger than the largest of
     // the 15 s linked before the cut.
@@ -565,10 +570,24 @@ fn the_operator_site_reaches_the_robot_site_and_a_cut_link_is_held_and_resumed()
             .fold(0.0, f64::max)
     };
     let k_resume = k_step(first_after - 5_000_000, first_after + 2_000_000_000);
-    println!("largest K_c step resuming: {k_resume:.2} Nm/rad");
-    // Blended back over resume_blend_s (0.5 s) from the hold's 1000 Nm/rad: a smoothstep
-    // changes at most 1.5 x 1000 / 500 Nm/rad a tick; a step would be hundreds.
-    assert!(k_resume < 10.0, "K_c stepped {k_resume} Nm/rad on resume");
+    let k_held = cmd
+        .iter()
+        .filter(|c| c.header.stamp_ns > hold_start + 20_000_000 && c.header.stamp_ns < first_after)
+        .flat_map(|c| c.stiffness)
+        .fold(0.0, f64::max);
+    // Blended back over resume_blend_s (0.5 s) from the hold's stiffness: a smoothstep
+    // changes at most 1.5 x K_held / 500 Nm/rad a tick (plus what the estimates change);
+    // a step would be thousands.
+    let k_bound = 1.5 * k_held / 500.0 + 3.0;
+    println!(
+        "largest K_c step resuming: {k_resume:.2} Nm/rad (held at {k_held:.0}, a blend's \
+         bound {k_bound:.1})"
+    );
+    assert!(k_held > 500.0, "not held stiff: {k_held} Nm/rad");
+    assert!(
+        k_resume < k_bound,
+        "K_c stepped {k_resume} Nm/rad on resume"
+    );
 
     // The robot never left command mode.
     let after = robot_obs

@@ -232,6 +232,11 @@ pub struct ReferenceConfig {
     /// With no motion-capture frame for this long (the operator's site silent), the
     /// flange is held where it is until frames come again, ms.
     pub hold_after_ms: f64,
+    /// For this long from the hold's start the joint target is the measured q of that
+    /// moment, so that a robot moving softly brakes at once (CLIK would bring the command
+    /// back over tens of ticks, pulling it on meanwhile); then CLIK holds the flange there
+    /// with the null space free again, ms.
+    pub hold_brake_ms: f64,
 }
 
 impl Default for ReferenceConfig {
@@ -245,6 +250,7 @@ impl Default for ReferenceConfig {
             cutoff_hz: r.cutoff_hz,
             rate_hz: r.rate_hz,
             hold_after_ms: 100.0,
+            hold_brake_ms: 100.0,
         }
     }
 }
@@ -273,6 +279,12 @@ impl ReferenceConfig {
             return Err((
                 "reference.hold_after_ms",
                 "must be within one mocap period (1000 / rate_hz) and 60000 ms".into(),
+            ));
+        }
+        if !(0.0..=10_000.0).contains(&self.hold_brake_ms) {
+            return Err((
+                "reference.hold_brake_ms",
+                "must be within 0..=10000 ms".into(),
             ));
         }
         let [r, p, y] = self.rotation_rpy;

@@ -114,7 +114,7 @@ pub struct CmsCdsConfig {
     pub hold_k_h: [[f64; 6]; 6],
     /// The joint stiffness sent while held (blended in and out with K_h), Nm/rad: k_cms
     /// follows K_h only as fast as CDS allows, too slowly to stop a robot that was moving
-    /// softly within a millimetre.
+    /// softly within a millimetre. Stiffer on joints 1-4, which carry the flange's position.
     pub hold_joint_stiffness: [f64; 7],
     pub hold_blend_s: f64,
     pub resume_blend_s: f64,
@@ -134,8 +134,8 @@ impl Default for CmsCdsConfig {
             reference: ReferenceConfig::default(),
             stiffness_hold_after_ms: 100.0,
             hold_k_h: crate::stiffness::HOLD_K_H,
-            hold_joint_stiffness: [1000.0; 7],
-            hold_blend_s: 0.01,
+            hold_joint_stiffness: [3000.0, 3000.0, 3000.0, 3000.0, 1000.0, 1000.0, 1000.0],
+            hold_blend_s: 0.004,
             resume_blend_s: 0.5,
         }
     }
@@ -263,6 +263,26 @@ mod tests {
         let e = load_validated::<CmsCdsConfig>(Some(&p), "x").unwrap_err();
         assert_eq!(e.key, "default_k_h");
         std::fs::remove_file(&p).unwrap();
+        for (text, key) in [
+            (
+                "[reference]\nhold_brake_ms = -1.0\n",
+                "reference.hold_brake_ms",
+            ),
+            (
+                "[reference]\nhold_after_ms = 0.1\n",
+                "reference.hold_after_ms",
+            ),
+            ("hold_blend_s = 0.0\n", "hold_blend_s"),
+            (
+                "hold_joint_stiffness = [6000.0, 0, 0, 0, 0, 0, 0]\n",
+                "hold_joint_stiffness",
+            ),
+        ] {
+            let p = bad_file("cms-cds-hold", text);
+            let e = load_validated::<CmsCdsConfig>(Some(&p), "x").unwrap_err();
+            assert_eq!(e.key, key, "{text}");
+            std::fs::remove_file(&p).unwrap();
+        }
         assert!(spd(&[f64::NAN; 36]).is_none());
     }
 }
