@@ -85,7 +85,6 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     // samples: a reader descheduled for longer than a service's one-second buffer (a loaded
     // 2-core CI machine) loses samples the bridge did send.
     let mut trace_seqs = SeqSpan::default();
-    let mut effort_seqs = SeqSpan::default();
     let mut missed = 0u64;
     let mut costs = vec![];
     let mut last_cms: Option<JointTarget> = None;
@@ -103,12 +102,7 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
                 }
             })
             .unwrap();
-        effort
-            .receive_all(|t| {
-                effort_seqs.add(t.header.seq);
-                costs.push(t.cost);
-            })
-            .unwrap();
+        effort.receive_all(|t| costs.push(t.cost)).unwrap();
         cms.receive_all(|t| {
             cms_targets.insert(t.header.origin_ns, t.joint_stiffness);
             last_cms = Some(*t);
@@ -159,10 +153,13 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         "{missed} of {} ticks missed a solver",
         trace_seqs.received
     );
+    // A target per tick: what this reader caught of both, over the same reads (a stall
+    // costs both streams alike; their seq spans can differ by where it falls).
     assert!(
-        effort_seqs.published() >= ticks * 9 / 10,
-        "{} min-effort targets for {ticks} ticks",
-        effort_seqs.published()
+        costs.len() as u64 >= trace_seqs.received * 9 / 10,
+        "{} min-effort targets for {} traces received",
+        costs.len(),
+        trace_seqs.received
     );
     assert!(
         costs.last().unwrap() < costs.first().unwrap(),
