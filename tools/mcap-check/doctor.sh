@@ -7,7 +7,5 @@
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-venv="${MCAP_DOCTOR_VENV:-$here/.venv-doctor}"
-. "$here/../pyenv.sh"
-make_venv "$venv" pymcap_cli "pymcap-cli==0.34.0"
-exec "$python" "$here/doctor.py" "$venv/bin/pymcap-cli" "$@"
+. "$here/venv-doctor.sh"
+exec "$python" "$here/doctor.py" "$(dirname "$python")/pymcap-cli" "$@"

@@ -9,6 +9,5 @@
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-. "$here/../pyenv.sh"
-make_venv "${ROSBAGS_VENV:-$here/.venv-rosbags}" rosbags "rosbags==0.11.9"
+. "$here/venv-rosbags.sh"
 exec "$python" "$here/rosbags_check.py" "$@"
