@@ -59,6 +59,8 @@ struct Namespaces {
     operator: String,
     wan: String,
     robot: String,
+    /// The robot host's end of its veth pair.
+    robot_veth: String,
     made: Vec<String>,
 }
 
@@ -70,12 +72,6 @@ impl Namespaces {
 
     /// Makes the namespaces and their links, or says why they cannot be made here.
     fn make(tag: &str) -> Result<Self, String> {
-        let mut ns = Self {
-            operator: format!("{tag}-op"),
-            wan: format!("{tag}-wan"),
-            robot: format!("{tag}-robot"),
-            made: vec![],
-        };
         let id = std::process::id() % 100_000;
         let (a, b, c, d) = (
             format!("ti{id}a"),
@@ -83,6 +79,13 @@ impl Namespaces {
             format!("ti{id}c"),
             format!("ti{id}d"),
         );
+        let mut ns = Self {
+            operator: format!("{tag}-op"),
+            wan: format!("{tag}-wan"),
+            robot: format!("{tag}-robot"),
+            robot_veth: c.clone(),
+            made: vec![],
+        };
         for name in [ns.operator.clone(), ns.wan.clone(), ns.robot.clone()] {
             ip(&["netns", "add", &name])?;
             ns.made.push(name.clone());
@@ -107,8 +110,8 @@ impl Namespaces {
     }
 
     /// `ip netns exec NAME`: the wrapper that runs a program in namespace `name`.
-    fn exec(name: &str) -> Vec<String> {
-        ["ip", "netns", "exec", name].map(String::from).to_vec()
+    fn exec(name: &str) -> [&str; 4] {
+        ["ip", "netns", "exec", name]
     }
 
     /// Bytes received on the robot's veth: what came over the "network".
@@ -116,8 +119,8 @@ impl Namespaces {
         let out = Command::new("ip")
             .args(["netns", "exec", &self.robot, "cat"])
             .arg(format!(
-                "/sys/class/net/ti{}c/statistics/rx_bytes",
-                std::process::id() % 100_000
+                "/sys/class/net/{}/statistics/rx_bytes",
+                self.robot_veth
             ))
             .output()
             .expect("ip netns exec runs");
@@ -180,19 +183,11 @@ struct Proxy {
 impl Proxy {
     /// Accepts on `listen` and forwards to `target` (address, port), run through `wrapper`
     /// (e.g. `ip netns exec NS`; empty: here).
-    fn start(wrapper: &[String], listen: (&str, u16), target: (&str, u16)) -> Self {
+    fn start(wrapper: &[&str], listen: (&str, u16), target: (&str, u16)) -> Self {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/link-proxy/proxy.py");
         // On CPU 0, away from the robot loop's CPU 1: it stands in for the network between
         // two hosts, and its loopback traffic is kernel work no priority defers.
-        let mut command = match wrapper.split_first() {
-            Some((program, args)) => {
-                let mut c = Command::new(program);
-                c.args(args).arg("taskset");
-                c
-            }
-            None => Command::new("taskset"),
-        };
-        let mut child = command
+        let mut child = command_via(wrapper, "taskset")
             .args(["-c", "0", "python3"])
             .arg(script)
             .args([
@@ -313,12 +308,14 @@ fn the_operator_site_reaches_the_robot_site_and_a_cut_link_is_held_and_resumed()
                     Namespaces::OPERATOR
                 ),
             );
-            let exec = |name: &str| Namespaces::exec(name);
-            let (robot_exec, operator_exec) = (exec(&ns.robot), exec(&ns.operator));
-            let robot_exec: Vec<&str> = robot_exec.iter().map(String::as_str).collect();
-            let operator_exec: Vec<&str> = operator_exec.iter().map(String::as_str).collect();
-            let robot = Supervisor::start_full(&robot_exec, &robot_graph, &prefix, &[]);
-            let operator = Supervisor::start_full(&operator_exec, &operator_graph, &prefix, &[]);
+            let robot =
+                Supervisor::start_full(&Namespaces::exec(&ns.robot), &robot_graph, &prefix, &[]);
+            let operator = Supervisor::start_full(
+                &Namespaces::exec(&ns.operator),
+                &operator_graph,
+                &prefix,
+                &[],
+            );
             (proxy, robot, operator)
         }
         None => {

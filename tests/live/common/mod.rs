@@ -274,6 +274,19 @@ pub struct Supervisor {
     pub lines: Arc<Mutex<Vec<String>>>,
 }
 
+/// `program` run through `wrapper` (a program and its arguments that then runs it, e.g.
+/// setpriv or `ip netns exec NS`); empty: `program` itself.
+pub fn command_via(wrapper: &[&str], program: &str) -> Command {
+    match wrapper.split_first() {
+        Some((first, args)) => {
+            let mut c = Command::new(first);
+            c.args(args).arg(program);
+            c
+        }
+        None => Command::new(program),
+    }
+}
+
 impl Supervisor {
     pub fn start(graph: &Path, prefix: &str) -> Self {
         Self::start_via(&[], graph, prefix)
@@ -292,15 +305,7 @@ impl Supervisor {
 
     /// As [`Supervisor::start_via`], with more arguments of `teleimp up`.
     pub fn start_full(wrapper: &[&str], graph: &Path, prefix: &str, up_args: &[&str]) -> Self {
-        let mut command = match wrapper.split_first() {
-            Some((program, args)) => {
-                let mut c = Command::new(program);
-                c.args(args).arg(TELEIMP);
-                c
-            }
-            None => Command::new(TELEIMP),
-        };
-        let mut child = command
+        let mut child = command_via(wrapper, TELEIMP)
             .args(["up", "--prefix", prefix])
             .args(up_args)
             .arg(graph)
