@@ -50,6 +50,7 @@ fn bench(c: &mut Criterion) {
                 &x_d,
                 &k_h,
                 &Matrix6::zeros(),
+                1.0,
                 &p,
                 0.001,
             )

@@ -269,6 +269,10 @@ pub struct JointCommand {
     pub xi: f64,
     /// Bits of [`command_flags`]: what the safety check changed.
     pub safety: u64,
+    /// The share of cms-cds-solver's q_c in `q`: xi when both solvers' targets came, 1
+    /// with q_c alone, 0 without it (cms-cds-solver fits k_cms to the self-motion the
+    /// robot executes).
+    pub q_c_share: f64,
 }
 }
 

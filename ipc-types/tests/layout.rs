@@ -50,9 +50,9 @@ fn solver_and_command() {
         header: 0, q: 24, qdot: 80, cost: 136, compute_ns: 144, k_cms: 152,
         joint_stiffness: 160, stiffness_error: 216, woken_ns: 224,
     });
-    assert_layout!(JointCommand, 288, {
+    assert_layout!(JointCommand, 296, {
         header: 0, fri_seq: 24, flags: 32, mode: 40, q: 48, stiffness: 104, damping: 160,
-        add_torque: 216, xi: 272, safety: 280,
+        add_torque: 216, xi: 272, safety: 280, q_c_share: 288,
     });
 }
 

@@ -7,13 +7,16 @@
 //! around the step (woken by robot/state, the flange reference from sensors/mocap, nothing
 //! in monitor mode) is the solvers' shared shell, processes/common/solver.rs.
 //! K_s is computed once, when the robot enters command mode (eq. 6). `variant = "cms-only"`
-//! fits k_cms by least squares without null-space motion.
+//! fits k_cms by least squares without null-space motion. k_dot is fitted to the share of
+//! q_c's self-motion the robot executes, read from the newest robot/command (fri-bridge
+//! publishes it before the robot/state that wakes this solver): in free motion, where
+//! min-effort's q_e is sent, k_cms tracks K_h at the posture the robot is in.
 
 #[path = "../common/solver.rs"]
 mod solver;
 
-use ipc_types::services::{SOLVER_CMS_CDS, STIFFNESS};
-use ipc_types::StiffnessEstimate;
+use ipc_types::services::{ROBOT_COMMAND, SOLVER_CMS_CDS, STIFFNESS};
+use ipc_types::{JointCommand, StiffnessEstimate};
 use nalgebra::Matrix6;
 use solver::{At, Solver, SolverNode, Step};
 use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
@@ -29,6 +32,9 @@ use teleimp_runtime::{Context, Polled};
 struct CmsCds {
     /// Read as the latest sample: only robot/state wakes the solver.
     estimates: Polled<StiffnessEstimate>,
+    /// fri-bridge's commands, for the share of q_c in the one just sent.
+    commands: Polled<JointCommand>,
+    q_c_share: f64,
     variant: Variant,
     params: CmsCdsParams,
     k_h: Matrix6<f64>,
@@ -51,6 +57,9 @@ impl Solver for CmsCds {
             .ok_or("default_k_h is not symmetric positive definite")?;
         Ok(Self {
             estimates: ctx.polled(&STIFFNESS)?,
+            commands: ctx.polled(&ROBOT_COMMAND)?,
+            // Until a command says otherwise, q_c commands alone (eq. 15 as printed).
+            q_c_share: 1.0,
             variant: cfg.variant,
             params: cfg.params(),
             k_h: start,
@@ -68,8 +77,14 @@ impl Solver for CmsCds {
         })
     }
 
-    /// The newest estimate, if it is usable (else none came this tick), through the hold.
+    /// The newest estimate, if it is usable (else none came this tick), through the hold;
+    /// the newest command's share of q_c, if it is one (else the last).
     fn update_inputs(&mut self) -> Result<(), Error> {
+        if let Some(c) = self.commands.latest()? {
+            if (0.0..=1.0).contains(&c.q_c_share) {
+                self.q_c_share = c.q_c_share;
+            }
+        }
         let estimate = self.estimates.latest()?.and_then(|e| {
             let k_dot = Matrix6::from_row_slice(&e.k_h_dot);
             spd(&e.k_h).map(|k| (k, k_dot.map(|v| if v.is_finite() { v } else { 0.0 })))
@@ -104,7 +119,8 @@ impl Solver for CmsCds {
         } = at;
         let step = match self.variant {
             Variant::CmsCds => {
-                cms_cds_step(model, data, st, q, x_d, &self.k_h, &self.k_h_dot, p, dt)
+                let (k_h, k_h_dot, xi) = (&self.k_h, &self.k_h_dot, self.q_c_share);
+                cms_cds_step(model, data, st, q, x_d, k_h, k_h_dot, xi, p, dt)
             }
             Variant::CmsOnly => cms_only_step(model, data, st, q, x_d, &self.k_h, p, dt),
         }?;

@@ -110,9 +110,11 @@ impl Node for Bridge {
         let sent = (self.socket.socket().send_to(&tx, got.from))
             .inspect_err(|e| eprintln!("{}: cannot answer {}: {e}", self.name, got.from));
         s.sent_ns = monotonic_ns();
-        self.publish_state(self.remote.state_after(&msr, &answer, s.recv_ns))?;
         let (command, trace) = (self.remote).sent(&answer, &s, sent.is_ok(), &mut self.counters);
+        // robot/command before robot/state: cms-cds-solver, woken by the state, reads the
+        // q_c share of the command its q_cmd is.
         self.command_pub.send(command)?;
+        self.publish_state(self.remote.state_after(&msr, &answer, s.recv_ns))?;
         self.trace_pub.send(trace)?;
         // F/T at 200 Hz, K_h at 1 kHz: one cycle later changes nothing.
         let ft = (self.ft.latest()?, self.ft.publisher_count() > 0);

@@ -112,6 +112,13 @@ fn experiment_2_compares_the_three_controllers() {
     assert!(cds < only, "mean SEI: CMS-CDS {cds} vs CMS only {only}");
     let rms = f(&r, &["force_rms_difference_percent_of_peak"]);
     assert!(rms <= 20.0, "force RMS difference {rms} % of the peak");
+    // In free motion the whole graph sends q_e: k_cms is CMS alone's fit at that posture
+    // (fitted as if q_c's self-motion were executed, it was 70 % off).
+    let off = f(
+        &r,
+        &["experiment_2", "graph_free_motion_k_cms_off_fit_percent"],
+    );
+    assert!(off < 3.0, "k_cms {off} % off the CMS fit in free motion");
     assert!(
         f(&r, &["experiment_2", "peak_force_cartesian_n"]) > 2.0,
         "no contact"

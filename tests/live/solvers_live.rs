@@ -1,6 +1,7 @@
 //! Both solvers on the live graph: robot-sim in joint impedance mode, every tick blended from
-//! this tick's targets, the joint stiffness K_c = k_cms K_s sent to the robot, and the
-//! minimum-effort cost falling while the robot holds its flange.
+//! this tick's targets, the joint stiffness K_c = k_cms K_s sent to the robot, the
+//! minimum-effort cost falling while the robot holds its flange, and k_cms tracking K_h at
+//! the posture min-effort chooses.
 
 use crate::common;
 
@@ -90,6 +91,8 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     let mut last_cms: Option<JointTarget> = None;
     let (mut stiffness_checked, mut stiffness_matches) = (0u64, 0u64);
     let mut cms_targets = std::collections::HashMap::new();
+    let mut cms_steps = vec![];
+    let mut commanded = std::collections::HashMap::new();
     let mut previous: Option<ipc_types::Header> = None;
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(3) {
@@ -105,6 +108,7 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         effort.receive_all(|t| costs.push(t.cost)).unwrap();
         cms.receive_all(|t| {
             cms_targets.insert(t.header.origin_ns, t.joint_stiffness);
+            cms_steps.push((t.header.origin_ns, t.k_cms, t.joint_stiffness));
             last_cms = Some(*t);
         })
         .unwrap();
@@ -121,19 +125,47 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
                     }
                 }
                 previous = Some(c.header);
+                commanded.insert(c.header.origin_ns, (c.q, c.q_c_share, c.xi));
             })
             .unwrap();
     }
     let sim = obs.fresh("robot-sim");
     let ticks = trace_seqs.published();
+    // Free motion (xi = 0, both targets: the command is q_e): each CMS-CDS step starts
+    // from the command of its measurement and fits k_dot to none of its self-motion, so
+    // k_cms is CMS alone's fit at that posture (K_s = K_c / k_cms, the default K_h), but
+    // for the lag of its feedback K_ps behind min-effort's motion (1.6 % here; fitted as if
+    // the self-motion were executed, 38 %).
+    let cfg = teleimp_control::solver_config::CmsCdsConfig::default();
+    let (k_h, weights) = (cfg.k_h().unwrap(), cfg.params().weights);
+    let model = teleimp_robot_model::lwr4plus();
+    let mut off_fit: Vec<f64> = vec![];
+    for (origin, k_cms, k_c) in &cms_steps {
+        let Some((q, share, xi)) = commanded.get(origin) else {
+            continue;
+        };
+        let mut d = teleimp_robot_model::LwrData::default();
+        teleimp_robot_model::forward_kinematics(&model, &mut d, &(*q).into());
+        let j = teleimp_robot_model::frame_jacobian(&model, &d, model.tip);
+        let k_s = teleimp_control::V7::from(*k_c) / *k_cms;
+        let w = teleimp_control::cms_cds::weighted(&j, &k_s).unwrap();
+        let fit = teleimp_control::cms_cds::fit_k_cms(&k_h, &w, &weights);
+        if (*share, *xi) == (0.0, 0.0) {
+            off_fit.push((k_cms - fit).abs() / fit);
+        }
+    }
+    let worst = off_fit.iter().skip(200).fold(0.0f64, |a, b| a.max(*b));
     println!(
         "{ticks} ticks traced ({} of them received here), {missed} with a solver late; \
-         C_g {:.5} -> {:.5}; k_cms {:.1}; K_c carried by {stiffness_matches} of \
-         {stiffness_checked} commands checked",
+         C_g {:.5} -> {:.5}; k_cms {:.1}, at most {:.2} % off the CMS fit over {} steps \
+         in free motion; K_c carried by {stiffness_matches} of {stiffness_checked} commands \
+         checked",
         trace_seqs.received,
         costs.first().unwrap(),
         costs.last().unwrap(),
-        last_cms.unwrap().k_cms
+        last_cms.unwrap().k_cms,
+        100.0 * worst,
+        off_fit.len()
     );
     // A trace per tick the robot was answered: compared with robot-sim's own count over
     // about the same 3 s (heartbeats at 10 Hz blur the ends), not with the wall clock.
@@ -166,6 +198,12 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         "min-effort did not lower C_g"
     );
     assert!(last_cms.unwrap().k_cms > 0.0);
+    assert!(
+        off_fit.len() > 500 && worst < 0.05,
+        "k_cms {:.2} % off the CMS fit in free motion ({} steps)",
+        100.0 * worst,
+        off_fit.len()
+    );
     assert!(
         stiffness_checked > 500 && stiffness_matches as f64 > 0.9 * stiffness_checked as f64,
         "K_c not sent: {stiffness_matches} of {stiffness_checked}"

@@ -359,6 +359,10 @@ pub struct Answer {
     pub add_torque: [f64; 7],
     /// The soft switch's blend factor (eq. 17).
     pub xi: f64,
+    /// The share of q_c (cms-cds-solver's target) in q: xi when both targets came, 1 with
+    /// q_c alone, 0 without it (q_e alone, the last command held, monitor mode, the
+    /// Cartesian baseline). cms-cds-solver fits k_cms to the self-motion that is executed.
+    pub q_c_share: f64,
     /// [`cf`] bits: what the safety layer changed, and MIRRORED in monitor mode.
     pub safety: u64,
 }
@@ -455,17 +459,19 @@ impl Remote {
         let mirrored: [f64; 7] =
             core::array::from_fn(|i| (msr.cmd_jnt_pos[i] + msr.cmd_jnt_pos_fri_offset[i]) as f64);
         let fresh_q = |i: usize| used[i].map(|t| V7::from(t.q));
-        let (desired, mode_flags) = if !commanding {
-            (mirrored, cf::MIRRORED)
+        let (desired, mode_flags, q_c_share) = if !commanding {
+            (mirrored, cf::MIRRORED, 0.0)
         } else {
-            let q = match (fresh_q(0), fresh_q(1)) {
-                (Some(q_e), Some(q_c)) => Some(blend(&q_e, &q_c, xi)),
-                (Some(q), None) | (None, Some(q)) => Some(q),
-                (None, None) => None,
+            let (q, q_c_share) = match (fresh_q(0), fresh_q(1)) {
+                (Some(q_e), Some(q_c)) => (Some(blend(&q_e, &q_c, xi)), xi),
+                (Some(q), None) => (Some(q), 0.0),
+                (None, Some(q)) => (Some(q), 1.0),
+                (None, None) => (None, 0.0),
             };
             (
                 q.map(Into::into).unwrap_or(self.last_q.unwrap_or(mirrored)),
                 0,
+                q_c_share,
             )
         };
         let stiffness: [f64; 7] = match used[1] {
@@ -528,6 +534,7 @@ impl Remote {
             stiffness,
             add_torque,
             xi,
+            q_c_share: if cartesian { 0.0 } else { q_c_share },
             safety: safety | mode_flags,
         }
     }
@@ -594,6 +601,7 @@ impl Answer {
             q: self.q,
             stiffness: if jnt_imp { self.stiffness } else { [0.0; 7] },
             xi: self.xi,
+            q_c_share: self.q_c_share,
             add_torque: self.add_torque,
             damping: if jnt_imp { *damping } else { [0.0; 7] },
             safety: self.safety,

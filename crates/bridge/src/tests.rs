@@ -124,16 +124,23 @@ fn command_mode_blends_by_the_interaction_force() {
     let a = remote.tick(&measurement(State::Command, q0), &inputs);
     assert_eq!(a.xi, 0.0);
     assert_eq!(a.q, q_e);
+    assert_eq!((a.q_c_share, remote.published(&a).q_c_share), (0.0, 0.0));
     assert_eq!(a.stiffness, [700.0; 7]);
     // A steady 20 N push (above f_0 + f_c): once the filter has settled, q_c exactly.
     let mut pushed = measurement(State::Command, q0);
     pushed.est_ext_tcp_ft = [0.0, 0.0, 20.0, 0.0, 0.0, 0.0];
     let mut a = remote.tick(&pushed, &inputs);
     let first_xi = a.xi;
+    // While it blends, the share of q_c is xi.
+    while a.xi == 0.0 {
+        a = remote.tick(&pushed, &inputs);
+    }
+    assert!(a.xi < 1.0 && a.q_c_share == a.xi, "{a:?}");
     for _ in 0..2000 {
         a = remote.tick(&pushed, &inputs);
     }
     assert!(first_xi < 1.0, "the force is low-passed");
+    assert_eq!(a.q_c_share, 1.0);
     assert_eq!(a.xi, 1.0);
     assert_eq!(a.q, q_c);
 }
@@ -147,8 +154,16 @@ fn one_solver_alone_is_followed_and_none_holds_the_last_command() {
         &with_targets(None, Some(([0.2001; 7], 500.0))),
     );
     assert_eq!(a.q, [0.2001; 7]);
+    // q_c alone is q_c's whole self-motion, whatever xi.
+    assert_eq!((a.xi, a.q_c_share), (0.0, 1.0));
+    let alone = remote.tick(
+        &measurement(State::Command, q0),
+        &with_targets(Some([0.2001; 7]), None),
+    );
+    assert_eq!(alone.q_c_share, 0.0);
     let held = remote.tick(&measurement(State::Command, q0), &Inputs::default());
     assert_eq!(held.q, [0.2001; 7]);
+    assert_eq!(held.q_c_share, 0.0);
     // Without a CMS-CDS target the configured stiffness is sent.
     assert_eq!(held.stiffness, [1000.0; 7]);
     // The first tick of command mode with nothing at all holds the mirrored command.

@@ -152,18 +152,23 @@ pub fn k_rate(j_k: &Vect, rhs: &Vect, weights: &Vect) -> f64 {
 
 /// One step's least squares of eq. 15, as [`limit_self_motion`] needs it: the right-hand
 /// side K_h_dot' + K_ps e_s, J_k = vect(M^-1), the change of vect(K_real) that the
-/// null-space step makes (J_qc times it), and the k_dot fitted with it.
+/// null-space step makes (J_qc times it), the k_dot fitted with it, and the share of the
+/// step the robot executes (`xi`, see [`cms_cds_step`]).
 pub struct SelfMotionFit {
     pub rhs: Vect,
     pub j_k: Vect,
     pub moved: Vect,
     pub k_dot: f64,
+    pub xi: f64,
 }
 
 /// Near a joint limit the self-motion `null_step` is shortened ([`null_space_share`]).
 /// The limit holds back the posture, not k_cms: k_dot is fitted again to what the
 /// shortened step leaves of eq. 15 (scaling it with the share froze k_cms while the
-/// self-motion stood at a limit). Returns the share of `null_step` kept and k_dot.
+/// self-motion stood at a limit). So is it where the soft switch passes on only the share
+/// xi of q_c's self-motion: with the rest fitted as if it happened, k_cms settled where
+/// the unexecuted lambda_dot would have made the error zero, not at the posture the robot
+/// is in. Returns the share of `null_step` kept and k_dot.
 pub fn limit_self_motion(
     model: &LwrModel,
     q: &V7,
@@ -181,8 +186,9 @@ pub fn limit_self_motion(
         &model.upper_limits(),
         dt,
     );
-    if share < 1.0 {
-        let left = fit.rhs - fit.moved * share;
+    let executed = share * fit.xi.clamp(0.0, 1.0);
+    if executed < 1.0 {
+        let left = fit.rhs - fit.moved * executed;
         (share, k_rate(&fit.j_k, &left, weights))
     } else {
         (share, fit.k_dot)
@@ -246,6 +252,10 @@ pub struct CmsCdsStep {
 /// lambda_dot that scales the whole ydot, a joint limit that shortens lambda_dot
 /// ([`crate::limits`]) with k_dot fitted again to what is left, and CDS frozen near
 /// singularities (CMS alone then).
+/// `xi` is the share of q_c in the command q starts from (eq. 17: the bridge sends
+/// (1 - xi) q_e + xi q_c; 1 where q_c commands alone): k_dot is fitted to the self-motion
+/// the robot executes, so with xi = 0 k_cms tracks K_h at the posture min-effort chooses
+/// (CMS alone) and the null-space step is only proposed.
 /// None if J K_s^-1 J^T is singular (the arm is stretched): hold still.
 #[allow(clippy::too_many_arguments)]
 pub fn cms_cds_step(
@@ -256,6 +266,7 @@ pub fn cms_cds_step(
     x_d: &Isometry3<f64>,
     k_h: &M6,
     k_h_dot: &M6,
+    xi: f64,
     p: &CmsCdsParams,
     dt: f64,
 ) -> Option<CmsCdsStep> {
@@ -311,6 +322,7 @@ pub fn cms_cds_step(
             j_k,
             moved: j_lambda * lambda_dot,
             k_dot,
+            xi,
         },
         s,
         dt,

@@ -139,8 +139,9 @@ pub fn min_effort_task_step(
 /// [`crate::cms_cds::cms_cds_step`] for `task`: qdot_c = J_t# K_p e_t + N lambda_dot with
 /// J_t# weighted by K_s and N a basis of ker J_t; J_y = [J_qc N, J_k] (21 x (8 - m)) and
 /// ydot from eq. 15 weighted and column-scaled; the cap on |lambda_dot| scales the whole
-/// ydot, a joint limit shortens lambda_dot and k_dot is fitted again. None if
-/// J K_s^-1 J^T or J_t is singular.
+/// ydot, a joint limit shortens lambda_dot and k_dot is fitted again, as it is to the
+/// share `xi` of the self-motion the robot executes. None if J K_s^-1 J^T or J_t is
+/// singular.
 #[allow(clippy::too_many_arguments)]
 pub fn cms_cds_task_step(
     model: &LwrModel,
@@ -151,6 +152,7 @@ pub fn cms_cds_task_step(
     task_dofs: Task,
     k_h: &Matrix6<f64>,
     k_h_dot: &Matrix6<f64>,
+    xi: f64,
     p: &CmsCdsParams,
     dt: f64,
 ) -> Option<CmsCdsStep> {
@@ -196,6 +198,7 @@ pub fn cms_cds_task_step(
             j_k,
             moved: Vect::from_fn(|row, _| moved[row]),
             k_dot: z[r] * p.k_nominal * scale,
+            xi,
         },
         s,
         dt,
@@ -261,7 +264,19 @@ mod tests {
         let mut s1 = CmsCdsState::engage(&model, &mut d, &q, &k_h(), &cp).unwrap();
         let mut s2 = s1;
         let kd = Matrix6::identity() * 3.0;
-        let a = cms_cds_step(&model, &mut d, &mut s1, &q, &x_d, &k_h(), &kd, &cp, 0.001).unwrap();
+        let a = cms_cds_step(
+            &model,
+            &mut d,
+            &mut s1,
+            &q,
+            &x_d,
+            &k_h(),
+            &kd,
+            1.0,
+            &cp,
+            0.001,
+        )
+        .unwrap();
         let b = cms_cds_task_step(
             &model,
             &mut d,
@@ -271,6 +286,7 @@ mod tests {
             Task::Full,
             &k_h(),
             &kd,
+            1.0,
             &cp,
             0.001,
         )

@@ -182,7 +182,18 @@ fn fixed_k_h_step(
     k_h: &Matrix6<f64>,
     p: &CmsCdsParams,
 ) -> Option<CmsCdsStep> {
-    cms_cds_step(model, d, state, q, x_d, k_h, &Matrix6::zeros(), p, 0.001)
+    cms_cds_step(
+        model,
+        d,
+        state,
+        q,
+        x_d,
+        k_h,
+        &Matrix6::zeros(),
+        1.0,
+        p,
+        0.001,
+    )
 }
 
 #[test]
@@ -399,4 +410,60 @@ fn k_cms_keeps_tracking_while_the_self_motion_stands_at_a_limit() {
         );
     }
     assert!(tested >= 1, "no start held the self-motion at a limit");
+}
+
+/// In free motion fri-bridge sends min-effort's q_e (xi = 0): q_c's self-motion never
+/// reaches the robot, and every step starts again from the posture min-effort holds. With
+/// the executed share passed, k_cms settles on the CMS fit at that posture; fitted as if
+/// the self-motion happened (xi = 1), it settled elsewhere (k_cms 30 against a fit of 19
+/// at rest in experiment 2's whole graph).
+#[test]
+fn k_cms_tracks_the_posture_the_robot_is_in_when_the_switch_holds_back_the_self_motion() {
+    let model = lwr4plus();
+    let pc = CmsCdsParams::default();
+    let q = V7::from(Q_A);
+    let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
+    let settle = |xi: f64| {
+        let mut d = LwrData::default();
+        let mut state = CmsCdsState::engage(&model, &mut d, &q, &k_h(), &pc).unwrap();
+        let k_up = k_h() * 1.5;
+        let mut proposed: f64 = 0.0;
+        for _ in 0..1000 {
+            let s = cms_cds_step(
+                &model,
+                &mut d,
+                &mut state,
+                &q,
+                &x_d,
+                &k_up,
+                &Matrix6::zeros(),
+                xi,
+                &pc,
+                0.001,
+            )
+            .unwrap();
+            proposed = proposed.max(s.lambda_dot.abs());
+        }
+        (state.k_cms, proposed)
+    };
+    let j = frame_jacobian(&model, &fk(&model, &q), model.tip);
+    let fit = fit_k_cms(
+        &(k_h() * 1.5),
+        &weighted(&j, &joint_scales(&j, &k_h(), true)).unwrap(),
+        &pc.weights,
+    );
+    let (held_back, proposed) = settle(0.0);
+    assert!(
+        (held_back - fit).abs() < 0.01 * fit,
+        "xi = 0: k_cms {held_back} against the fit {fit}"
+    );
+    assert!(
+        proposed > 1e-3,
+        "xi = 0 still proposes a self-motion: {proposed}"
+    );
+    let (assumed, _) = settle(1.0);
+    assert!(
+        (assumed - fit).abs() > 0.05 * fit,
+        "the unexecuted self-motion fitted as executed: k_cms {assumed}, fit {fit}"
+    );
 }

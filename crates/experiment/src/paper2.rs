@@ -85,6 +85,8 @@ pub struct Replay {
     pub force: Vec<[f64; 3]>,
     pub c_g: Vec<f64>,
     pub k_cms: Vec<f64>,
+    /// CMS alone's k_cms (the least-squares fit) at the posture commanded, K_s as engaged.
+    pub k_cms_fit: Vec<f64>,
     pub xi: Vec<f64>,
     /// Realised and desired translational diagonal (N/m) every 10 ms.
     pub k_real_diag: Vec<[f64; 3]>,
@@ -132,6 +134,7 @@ pub fn replay(
         force: vec![],
         c_g: vec![],
         k_cms: vec![],
+        k_cms_fit: vec![],
         xi: vec![],
         k_real_diag: vec![],
         k_des_diag: vec![],
@@ -158,6 +161,9 @@ pub fn replay(
             out.force.push(tick.force.into());
             out.c_g.push(tick.c_g);
             out.k_cms.push(tick.k_cms);
+            out.k_cms_fit.push(g.cms_state().map_or(0.0, |st| {
+                crate::paper1::cms_only_at(&model, &st.k_s, &tick.q_cmd, &tick.k_h, c.norm).k_cms
+            }));
             out.xi.push(tick.xi);
             out.k_real_diag.push(diag3(&k_real));
             out.k_des_diag.push(diag3(&run.k_h[k]));
@@ -263,6 +269,9 @@ pub struct Paper2 {
     pub force_rms_difference_percent_of_peak: f64,
     /// The same over the samples in contact only (|F| above 0.5 N in either run).
     pub force_rms_difference_in_contact_percent_of_peak: f64,
+    /// The whole graph in free motion (xi = 0, min-effort's q_e sent): the largest
+    /// |k_cms - k_fit| / k_fit, %, with k_fit CMS alone's fit at the posture commanded.
+    pub graph_free_motion_k_cms_off_fit_percent: f64,
     pub peak_force_cartesian_n: f64,
     /// The realised stiffness checked by pushing the robot (at the start posture, K_h of
     /// mid-run held): (J K_c^-1 J^T)^-1, the formula of CMS-CDS and CMS alone, probed with
@@ -274,16 +283,18 @@ pub struct Paper2 {
     pub envelopes: Vec<[f64; 8]>,
 }
 
+/// Records the choices' simulated operator for a robot starting at `q0` (the script's
+/// heights are the peg tip's above the hole there).
+pub fn record_for(c: &Choices, q0: &V7) -> OperatorRun {
+    let s = scene::scenario();
+    let tip = scene::flange(&c.model(), q0) * nalgebra::Point3::new(0.0, 0.0, s.peg.length);
+    record_operator(c.operator_seed, tip.z - s.hole.position[2])
+}
+
 /// Runs experiment 2 from posture `q0`; `progress` is called with the fraction done.
 pub fn run(c: &Choices, q0: &V7, mut progress: impl FnMut(f64)) -> Result<Paper2, String> {
     c.check()?;
-    let model = c.model();
-    let start_tip = {
-        let s = scene::scenario();
-        (scene::flange(&model, q0) * nalgebra::Point3::new(0.0, 0.0, s.peg.length)).z
-            - s.hole.position[2]
-    };
-    let rec = record_operator(c.operator_seed, start_tip);
+    let rec = record_for(c, q0);
     progress(0.05);
     let mut replay_as = |commanded, min_effort, at: f64| {
         replay(c, q0, &rec, commanded, min_effort, &mut |f| {
@@ -320,7 +331,12 @@ pub fn run(c: &Choices, q0: &V7, mut progress: impl FnMut(f64)) -> Result<Paper2
         .iter()
         .map(|f| Vector3::from(*f).norm())
         .fold(0.0, f64::max);
+    let off_fit = (0..graph.t.len())
+        .filter(|&i| graph.xi[i] == 0.0 && graph.k_cms_fit[i] > 0.0)
+        .map(|i| 100.0 * (graph.k_cms[i] - graph.k_cms_fit[i]).abs() / graph.k_cms_fit[i])
+        .fold(0.0, f64::max);
     Ok(Paper2 {
+        graph_free_motion_k_cms_off_fit_percent: off_fit,
         force_rms_difference_percent_of_peak: 100.0 * rms / peak.max(1e-9),
         force_rms_difference_in_contact_percent_of_peak: 100.0 * rms_contact / peak.max(1e-9),
         peak_force_cartesian_n: peak,

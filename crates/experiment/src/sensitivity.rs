@@ -245,6 +245,7 @@ pub fn cms_cds_over_k_h(
                 &x_d,
                 &k_h,
                 &Matrix6::zeros(),
+                1.0,
                 &p,
                 0.001,
             )

@@ -161,6 +161,8 @@ impl Report {
                     "force_rms_difference_in_contact_percent_of_peak":
                         e.force_rms_difference_in_contact_percent_of_peak,
                     "sei_whole_graph": sei(&e.graph.sei),
+                    "graph_free_motion_k_cms_off_fit_percent":
+                        e.graph_free_motion_k_cms_off_fit_percent,
                     "probe_joint_stiffness": e.probe_joint_stiffness,
                     "probe_cartesian": e.probe_cartesian,
                     "seconds": teleimp_experiment::paper2::SECONDS,
@@ -212,6 +214,17 @@ impl Report {
                 e.force_rms_difference_in_contact_percent_of_peak
             ),
             "|F_cartesian - F_cms_cds| every 10 ms (contact: |F| above 0.5 N in either)".into(),
+        );
+        self.row(
+            "k_cms in free motion, whole graph",
+            "the CMS part always tracks the human",
+            format!(
+                "at most {:.1} % off CMS alone's fit while xi = 0",
+                e.graph_free_motion_k_cms_off_fit_percent
+            ),
+            "min-effort's q_e is sent, so CMS-CDS fits k_dot to none of its self-motion (the \
+             share of q_c in the command, from fri-bridge)"
+                .into(),
         );
         self.row(
             "Realised stiffness checked by pushing the robot",
