@@ -181,6 +181,7 @@ fn bad_arguments_are_refused() {
         vec!["paper-1", "--out", out, "--swivel", "9"],
         vec!["paper-1", "--out", out, "--alpha=-1"],
         vec!["paper-1", "--out", out, "--f-c", "0"],
+        vec!["sensitivity", "--out", out, "--operators", "2"],
     ] {
         let o = Command::new(TELEIMP)
             .arg("experiment")
@@ -220,6 +221,8 @@ fn sensitivity_sweeps_and_the_self_motion_against_pinocchio() {
             "10",
             "--k-h",
             "10",
+            "--operators",
+            "5",
             "--out",
         ])
         .arg(&dir.0)
@@ -261,6 +264,29 @@ fn sensitivity_sweeps_and_the_self_motion_against_pinocchio() {
     for s in sweeps {
         assert_eq!(s["cases"].as_array().unwrap().len(), 10);
     }
+    // Experiment 2 once per operator: seeds 1..=5, each SEI a real index (a share in 0..1
+    // per axis, consistent with the cases).
+    let sei = &r["sei_over_operators"];
+    let cases = sei["cases"].as_array().unwrap();
+    let seeds: Vec<u64> = cases
+        .iter()
+        .map(|k| k["operator_seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seeds, [1, 2, 3, 4, 5]);
+    for (a, share) in floats(&sei["share_cms_cds_lower"]).iter().enumerate() {
+        let lower = cases
+            .iter()
+            .filter(|k| floats(&k["cms_cds"])[a] < floats(&k["cms_only"])[a])
+            .count();
+        assert_eq!(*share, lower as f64 / 5.0, "axis {a}");
+    }
+    // The paper's claim on the mean holds for each of them (on y it holds for about half
+    // of 30 operators: one null-space DoF trades the axes against each other).
+    assert_eq!(floats(&sei["share_cms_cds_lower"])[3], 1.0, "mean SEI");
+    assert!(cases.iter().all(|k| floats(&k["cms_cds"])
+        .iter()
+        .chain(&floats(&k["cms_only"]))
+        .all(|v| *v > 0.0)));
     assert!(dir.0.join("fig_sensitivity.svg").exists());
 }
 

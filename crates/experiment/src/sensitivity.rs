@@ -1,10 +1,12 @@
-//! How much the paper's two numbers depend on what it does not give: the C_g reduction
-//! over many start postures for W and the payload, C_g along the self-motion at the task
-//! pose, and the CMS-CDS reduction over many K_h in both norms.
+//! How much the paper's numbers depend on what it does not give: the C_g reduction over
+//! many start postures for W and the payload, C_g along the self-motion at the task pose,
+//! the CMS-CDS reduction over many K_h in both norms, and experiment 2's SEI over many
+//! simulated operators.
 //!
-//! These are kinematic descents (the robot follows the command exactly, the flange held),
-//! the solvers' own steps (`min_effort_step`, `cms_cds_step`) at 1 kHz, seeded and
-//! deterministic: the distribution, not one run of the dynamics.
+//! The first three are kinematic descents (the robot follows the command exactly, the
+//! flange held), the solvers' own steps (`min_effort_step`, `cms_cds_step`) at 1 kHz,
+//! seeded and deterministic: the distribution, not one run of the dynamics. The SEI sweep
+//! is experiment 2's lock-step replay itself, once per operator.
 
 use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use serde::Serialize;
@@ -276,6 +278,73 @@ pub fn cms_cds_over_k_h(
         median_against_b_percent: percentile(&b, 0.5),
         share_at_least_11_2_against_a: a.iter().filter(|r| **r >= 11.2).count() as f64
             / a.len().max(1) as f64,
+        cases,
+    })
+}
+
+/// Experiment 2's SEI (eq. 18: x, y, z, mean) of CMS-CDS and CMS alone for one simulated
+/// operator.
+#[derive(Debug, Clone, Serialize)]
+pub struct SeiCase {
+    pub operator_seed: u64,
+    pub cms_cds: [f64; 4],
+    pub cms_only: [f64; 4],
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SeiSweep {
+    pub cases: Vec<SeiCase>,
+    /// Per x, y, z, mean: the share of operators for whom CMS-CDS's SEI is below CMS
+    /// alone's, and the median of SEI_cms_cds / SEI_cms_only.
+    pub share_cms_cds_lower: [f64; 4],
+    pub median_ratio: [f64; 4],
+    /// The share of operators for whom CMS-CDS is lower on x, y and z at once.
+    pub share_lower_on_every_axis: f64,
+}
+
+/// Experiment 2 (CMS-CDS alone and CMS alone from A, the same recorded operator each) for
+/// the operators `first_seed`, `first_seed + 1`, ... (`n` of them).
+pub fn sei_over_operators(
+    c: &Choices,
+    q_a: &V7,
+    n: usize,
+    first_seed: u64,
+    progress: &mut dyn FnMut(f64),
+) -> Result<SeiSweep, String> {
+    use crate::lockstep::Commanded;
+    use crate::paper2::{record_for, replay};
+    let mut cases = Vec::with_capacity(n);
+    for i in 0..n {
+        let c = Choices {
+            operator_seed: first_seed + i as u64,
+            ..c.clone()
+        };
+        let rec = record_for(&c, q_a);
+        let at = |k: f64| (i as f64 + k) / n as f64;
+        let cds = replay(&c, q_a, &rec, Commanded::CmsCds, false, &mut |f| {
+            progress(at(0.5 * f))
+        })?;
+        let only = replay(&c, q_a, &rec, Commanded::CmsOnly, false, &mut |f| {
+            progress(at(0.5 + 0.5 * f))
+        })?;
+        cases.push(SeiCase {
+            operator_seed: c.operator_seed,
+            cms_cds: cds.sei,
+            cms_only: only.sei,
+        });
+    }
+    let share = |f: &dyn Fn(&SeiCase) -> bool| {
+        cases.iter().filter(|k| f(k)).count() as f64 / cases.len().max(1) as f64
+    };
+    let median_ratio = core::array::from_fn(|a| {
+        let mut v: Vec<f64> = cases.iter().map(|k| k.cms_cds[a] / k.cms_only[a]).collect();
+        v.sort_by(f64::total_cmp);
+        percentile(&v, 0.5)
+    });
+    Ok(SeiSweep {
+        share_cms_cds_lower: core::array::from_fn(|a| share(&|k| k.cms_cds[a] < k.cms_only[a])),
+        median_ratio,
+        share_lower_on_every_axis: share(&|k| (0..3).all(|a| k.cms_cds[a] < k.cms_only[a])),
         cases,
     })
 }

@@ -59,6 +59,10 @@ pub struct SensitivityArgs {
     /// Seed of the start postures and the K_h.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Simulated operators for experiment 2's SEI, seeds 1, 2, ... (each a recorded run
+    /// replayed through CMS-CDS and CMS alone).
+    #[arg(long, default_value_t = 30)]
+    operators: usize,
     #[command(flatten)]
     choices: ChoiceArgs,
 }

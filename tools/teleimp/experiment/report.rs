@@ -190,7 +190,8 @@ impl Report {
             f(&e.cms_cds.sei),
             format!(
                 "(J K_c^-1 J^T)^-1 at the measured posture for the K_c sent, every ms of the {} s \
-                 run; simulated operator {seed}; CMS-CDS alone from A, descending the {} norm",
+                 run; simulated operator {seed}; CMS-CDS alone from A, descending the {} norm; \
+                 over 30 operators: `teleimp experiment sensitivity`",
                 teleimp_experiment::paper2::SECONDS,
                 match self.choices.norm {
                     teleimp_experiment::scene::Norm::Printed => "printed",

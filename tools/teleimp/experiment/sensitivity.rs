@@ -25,10 +25,13 @@ pub fn run(a: &SensitivityArgs) -> Result<(), Box<dyn std::error::Error>> {
     if !(10..=1000).contains(&a.starts) || !(10..=1000).contains(&a.k_h) {
         return Err("--starts and --k-h must be within 10..=1000".into());
     }
+    if !(5..=1000).contains(&a.operators) {
+        return Err("--operators must be within 5..=1000".into());
+    }
     let c = a.choices.choices()?;
     prepare(&a.out)?;
     let combos = WEIGHTS.len() * PAYLOADS.len();
-    let mut progress = Progress::new((combos + 2) as f64, true);
+    let mut progress = Progress::new((combos + 3) as f64, true);
     let starts = sens::start_postures(&c.model(), a.starts, a.seed);
     let mut over_starts = vec![];
     for (i, (w, m)) in WEIGHTS
@@ -64,6 +67,9 @@ pub fn run(a: &SensitivityArgs) -> Result<(), Box<dyn std::error::Error>> {
             &mut |f| progress.set((combos + i) as f64 + f, &label),
         )?);
     }
+    let sei = sens::sei_over_operators(&c, &q_a, a.operators, 1, &mut |f| {
+        progress.set((combos + 2) as f64 + f, "experiment 2's SEI over operators")
+    })?;
     progress.finish();
 
     let mut md = String::from(
@@ -123,19 +129,39 @@ pub fn run(a: &SensitivityArgs) -> Result<(), Box<dyn std::error::Error>> {
             100.0 * s.share_at_least_11_2_against_a
         ));
     }
+    md.push_str(&format!(
+        "\n## Experiment 2's SEI over {} simulated operators (paper: CMS-CDS below CMS alone)\n\n\
+         Seeds 1..={}: each operator's run recorded once and replayed through CMS-CDS alone and \
+         CMS alone from A (as `paper-2`), the SEI of eq. 18 over the 10 s.\n\n\
+         | axis | share of operators with CMS-CDS lower | median SEI_cms_cds / SEI_cms_only |\n\
+         |---|---|---|\n",
+        a.operators, a.operators
+    ));
+    for (i, axis) in ["x", "y", "z", "mean"].iter().enumerate() {
+        md.push_str(&format!(
+            "| {axis} | {:.0} % | {:.3} |\n",
+            100.0 * sei.share_cms_cds_lower[i],
+            sei.median_ratio[i]
+        ));
+    }
+    md.push_str(&format!(
+        "| x, y and z at once | {:.0} % | - |\n",
+        100.0 * sei.share_lower_on_every_axis
+    ));
     let report = json!({
         "choices": super::choices_json(&c),
         "seed": a.seed,
         "c_g_over_starts": over_starts,
         "c_g_against_swivel": profiles,
         "cms_cds_over_k_h": sweeps,
+        "sei_over_operators": sei,
     });
     write(
         &a.out.join("sensitivity.json"),
         &(serde_json::to_string_pretty(&report)? + "\n"),
     )?;
     write(&a.out.join("sensitivity.md"), &md)?;
-    figure_sensitivity(&a.out, &over_starts, &profiles, &sweeps)?;
+    figure_sensitivity(&a.out, &over_starts, &profiles, &sweeps, &sei)?;
     let pngs = with_png(&a.out, &["fig_sensitivity.svg"])?.join(", ");
     print!("{md}");
     println!(
@@ -161,6 +187,7 @@ fn figure_sensitivity(
     starts: &[sens::Starts],
     profiles: &[sens::Profile],
     sweeps: &[sens::KhSweep],
+    sei: &sens::SeiSweep,
 ) -> Result<(), Error> {
     let starts_panel = Panel::new(
         "C_g reduction from random starts, sorted (paper: about 22 %)",
@@ -234,11 +261,28 @@ fn figure_sensitivity(
             })
             .collect(),
     );
+    let sei_panel = Panel::new(
+        "Experiment 2: SEI of CMS-CDS over CMS alone's per simulated operator, sorted (below 1: CMS-CDS better)",
+        "share of operators",
+        "SEI_cms_cds / SEI_cms_only",
+        ["x", "y", "z", "mean"]
+            .iter()
+            .enumerate()
+            .map(|(a, axis)| {
+                let pts = sorted_by_rank(sei.cases.iter().map(|k| k.cms_cds[a] / k.cms_only[a]));
+                if a == 3 {
+                    Line::dashed(axis, PALETTE[a], pts)
+                } else {
+                    Line::solid(axis, PALETTE[a], pts)
+                }
+            })
+            .collect(),
+    );
     figure(
         &out.join("fig_sensitivity.svg"),
-        "Sensitivity: the paper's two reductions against its unstated choices",
-        3,
+        "Sensitivity: the paper's results against its unstated choices",
+        4,
         1,
-        &[starts_panel, swivel_panel, k_panel],
+        &[starts_panel, swivel_panel, k_panel, sei_panel],
     )
 }
