@@ -182,8 +182,14 @@ pub fn cms_cds_task_step(
     }
     let rhs = k_h_dot_prime + e_s * p.k_ps;
     let b = DVector::from_fn(21, |row, _| rhs[row] * s[row]);
-    let ata = a.transpose() * &a + DMatrix::identity(r + 1, r + 1) * 1e-12;
-    let z = ata.try_inverse()? * (a.transpose() * b);
+    // The minimum-norm least squares: a self-motion that leaves K_real as it is gets no
+    // share of ydot. With the peg's axis free one such direction always exists (joint 7
+    // alone turns the flange about its axis, and J at the flange does not depend on q_7);
+    // through the normal equations it took an arbitrary, huge lambda, and the cap on
+    // |lambda_dot| then scaled the whole ydot down to almost nothing.
+    let svd = a.svd(true, true);
+    let tol = 1e-9 * svd.singular_values.max();
+    let z = svd.solve(&b, tol).ok()?;
     let lambda = z.rows(0, r).into_owned();
     let scale = (p.lambda_dot_max / lambda.norm().max(1e-300)).min(1.0);
     let null_step = v7(&(&n * &lambda * scale));
@@ -246,6 +252,57 @@ mod tests {
             Translation3::from(x.translation.vector + Vector3::new(0.002, -0.001, 0.003)),
             UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015)) * x.rotation,
         )
+    }
+
+    /// With the peg's axis free, turning joint 7 alone leaves K_real as it is (J at the
+    /// flange does not depend on q_7): that self-motion gets no share of ydot, and the
+    /// stiffness error falls at least as the paper's task makes it fall. Through the normal
+    /// equations it took a huge arbitrary lambda, and the cap stalled the descent (the
+    /// error fell by 0.4 % where the paper's task took 1.9 %).
+    #[test]
+    fn a_self_motion_that_leaves_k_real_as_it_is_does_not_stall_cms_cds() {
+        let model = teleimp_robot_model::lwr4plus();
+        let q0 = V7::from(Q);
+        let mut d = LwrData::default();
+        forward_kinematics(&model, &mut d, &q0);
+        let x_d = frame_pose(&model, &d, model.tip);
+        // The norm as the paper prints it (unweighted), as experiment 1 runs it.
+        let cp = CmsCdsParams {
+            weights: crate::stiffness::Vect::repeat(1.0),
+            ..CmsCdsParams::default()
+        };
+        let start = CmsCdsState::engage(&model, &mut d, &q0, &k_h(), &cp).unwrap();
+        // Task::Full is the paper's task (the solver's own step, the test below).
+        let run = |task: Task| {
+            let (mut d, mut st, mut q) = (LwrData::default(), start, q0);
+            let mut errors = vec![];
+            for _ in 0..2000 {
+                let kd = Matrix6::zeros();
+                let s = cms_cds_task_step(
+                    &model,
+                    &mut d,
+                    &mut st,
+                    &q,
+                    &x_d,
+                    task,
+                    &k_h(),
+                    &kd,
+                    1.0,
+                    &cp,
+                    0.001,
+                )
+                .unwrap();
+                errors.push(s.stiffness_error);
+                q = s.q;
+            }
+            1.0 - errors.last().unwrap() / errors[0]
+        };
+        let (full, axis_free) = (run(Task::Full), run(Task::AxisFree));
+        assert!(full > 0.01, "the paper's task lowered the error by {full}");
+        assert!(
+            axis_free >= 0.99 * full,
+            "axis free lowered the error by {axis_free}, the paper's task by {full}"
+        );
     }
 
     /// With the whole pose as the task, both task steps are the solvers' own steps.

@@ -271,7 +271,9 @@ impl Report {
                 a.c_g_reduction_percent, b.c_g_reduction_percent
             ),
             "experiment 1's scenario; the relaxed task holds the flange position and the peg's \
-             axis direction (rotation about the axis free: 2 DoF of redundancy)"
+             axis direction (rotation about the axis free: 2 DoF of redundancy). The peg's axis \
+             is joint 7's: turning about it moves no mass off the axis and leaves J at the \
+             flange as it is, so the second DoF changes neither C_g nor K_real"
                 .into(),
         );
         self.row(
@@ -284,7 +286,7 @@ impl Report {
             format!(
                 "CMS alone is the same run without redundancy control in both; over the last \
                  5 s of the {} s run the error still fell by {:.1} % (1 DoF) and {:.1} % (axis \
-                 free): --seconds 60 lets the wider null space settle further",
+                 free)",
                 self.choices.seconds,
                 a.stiffness_error_last_5s_drop_percent,
                 b.stiffness_error_last_5s_drop_percent
