@@ -94,6 +94,15 @@ pub struct Paper1 {
     pub series: Vec<Sample>,
 }
 
+/// CMS alone's k_cms at q with K_s engaged at A: the least-squares fit in `norm`.
+pub fn k_cms_fit(model: &LwrModel, k_s: &V7, q: &V7, k_h: &Matrix6<f64>, norm: Norm) -> f64 {
+    let mut d = LwrData::default();
+    forward_kinematics(model, &mut d, q);
+    let j = frame_jacobian(model, &d, model.tip);
+    let w = weighted(&j, k_s).expect("J K_s^-1 J^T is regular on the experiment's path");
+    fit_k_cms(k_h, &w, &scene::norm_weights(norm))
+}
+
 /// CMS alone at q with K_s engaged at A: the fitted k_cms and its errors.
 pub fn cms_only_at(
     model: &LwrModel,
@@ -102,12 +111,7 @@ pub fn cms_only_at(
     k_h: &Matrix6<f64>,
     norm: Norm,
 ) -> CmsOnlyAt {
-    let mut d = LwrData::default();
-    forward_kinematics(model, &mut d, q);
-    let j = frame_jacobian(model, &d, model.tip);
-    let w = weighted(&j, k_s).expect("J K_s^-1 J^T is regular on the experiment's path");
-    let k = fit_k_cms(k_h, &w, &scene::norm_weights(norm));
-    error_at(model, k_s, q, k_h, k)
+    error_at(model, k_s, q, k_h, k_cms_fit(model, k_s, q, k_h, norm))
 }
 
 /// The errors of K_real = k (J K_s^-1 J^T)^-1 at q against k_h.

@@ -162,7 +162,7 @@ pub fn replay(
             out.c_g.push(tick.c_g);
             out.k_cms.push(tick.k_cms);
             out.k_cms_fit.push(g.cms_state().map_or(0.0, |st| {
-                crate::paper1::cms_only_at(&model, &st.k_s, &tick.q_cmd, &tick.k_h, c.norm).k_cms
+                crate::paper1::k_cms_fit(&model, &st.k_s, &tick.q_cmd, &tick.k_h, c.norm)
             }));
             out.xi.push(tick.xi);
             out.k_real_diag.push(diag3(&k_real));
