@@ -1,59 +1,35 @@
 //! min-effort-solver: the minimum-effort null-space controller (eq. 3-5) on the live loop.
 //!
-//! It publishes q_e on solver/min_effort; the loop around the step (woken by robot/state,
-//! the flange reference from sensors/mocap, nothing in monitor mode) is the solvers' shared
-//! shell, processes/common/solver.rs.
+//! It publishes q_e on solver/min_effort. The loop around the step (woken by robot/state,
+//! the flange reference from sensors/mocap, nothing unless the solvers run) is the
+//! solvers' shared node, processes/common/solver.rs, around `teleimp_control::shell`.
 
 #[path = "../common/solver.rs"]
 mod solver;
 
 use ipc_types::services::SOLVER_MIN_EFFORT;
-use nalgebra::Vector6;
-use solver::{At, Solver, SolverNode, Step};
-use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
+use solver::{Inputs, SolverNode};
 use teleimp_control::solver_config::MinEffortConfig;
-use teleimp_control::V7;
-use teleimp_robot_model::{LwrData, LwrModel};
+use teleimp_control::solvers::MinEffortSolver;
+use teleimp_robot_model::LwrModel;
 use teleimp_runtime::node::{self, Error};
 use teleimp_runtime::Context;
 
-/// q_e: the flange on its reference, C_g descending in the null space (eq. 3-5).
-struct MinEffort {
-    params: MinEffortParams,
-}
+/// min-effort reads nothing besides the robot's state and the operator's wrist.
+struct MinEffort;
 
-impl Solver for MinEffort {
+impl Inputs for MinEffort {
     const NAME: &'static str = "min-effort-solver";
     const OUTPUT: &'static ipc_types::services::ServiceSpec = &SOLVER_MIN_EFFORT;
     type Config = MinEffortConfig;
+    type Solver = MinEffortSolver;
 
-    fn new(_: &Context, cfg: &MinEffortConfig, model: &LwrModel) -> Result<Self, Error> {
-        Ok(Self {
-            params: cfg.params(model),
-        })
-    }
-
-    fn engage(&mut self, _: &LwrModel, _: &mut LwrData, _: &V7) -> bool {
-        true
-    }
-
-    fn step(&mut self, at: At<'_>) -> Option<Step> {
-        let no_twist = Vector6::zeros();
-        let step = min_effort_step(
-            at.model,
-            at.data,
-            at.q,
-            at.x_d,
-            &no_twist,
-            &self.params,
-            at.dt,
-        );
-        Some(Step {
-            q: step.q,
-            qdot: step.qdot,
-            cost: step.cost,
-            ..Default::default()
-        })
+    fn open(
+        _: &Context,
+        cfg: &MinEffortConfig,
+        model: &LwrModel,
+    ) -> Result<(Self, MinEffortSolver), Error> {
+        Ok((MinEffort, MinEffortSolver::new(cfg, model)))
     }
 }
 

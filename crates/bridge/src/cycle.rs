@@ -265,6 +265,13 @@ impl Cycle {
         };
         (self.missed, self.running) = (0, running);
     }
+
+    /// The Cartesian baseline's set-point for the next answer, after [`Cycle::next`]:
+    /// fri-bridge reads no reference (the flange pose of command mode's start is held);
+    /// the lock-step experiments give it the operator's, as the solvers track it.
+    pub fn reference(&mut self, x_d: Option<nalgebra::Isometry3<f64>>) {
+        self.inputs.x_d = x_d;
+    }
 }
 
 /// fri-bridge's exit summary.

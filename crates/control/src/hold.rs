@@ -146,7 +146,8 @@ impl KhHold {
     fn change(&mut self, phase: Phase, now_ns: u64) {
         // The first estimate replaces the start stiffness at once: nothing is controlled
         // before command mode, and the live graph starts with estimates.
-        self.from = if self.phase == Phase::Start {
+        let from_start = self.phase == Phase::Start;
+        self.from = if from_start {
             self.estimate
         } else {
             self.current
@@ -154,8 +155,12 @@ impl KhHold {
         self.from_share = self.safe_share;
         self.phase = phase;
         self.since_ns = now_ns;
+        // From the start there is nothing to blend: the estimates after the first are used
+        // as they come (a blend from the first would lag them by resume_blend_ns).
         self.blend_ns = if phase == Phase::Held {
             self.hold_blend_ns
+        } else if from_start {
+            1
         } else {
             self.resume_blend_ns
         };
@@ -170,6 +175,21 @@ mod tests {
 
     fn diag(t: f64, r: f64) -> M6 {
         M6::from_diagonal(&nalgebra::Vector6::new(t, t, t, r, r, r))
+    }
+
+    /// The first estimate ends the start at once, and the ones after it pass unblended:
+    /// the blend from the first estimate lagged K_h for resume_blend_ns.
+    #[test]
+    fn estimates_after_the_first_pass_through_unblended() {
+        let (start, safe) = (diag(800.0, 20.0), diag(3000.0, 60.0));
+        let mut h = KhHold::new(start, safe, 100 * MS, 50 * MS, 500 * MS);
+        assert_eq!(
+            h.update(5 * MS, Some((diag(900.0, 20.0), M6::zeros()))).k_h,
+            diag(900.0, 20.0)
+        );
+        let rate = diag(1.0, 0.0);
+        let t = h.update(6 * MS, Some((diag(1500.0, 30.0), rate)));
+        assert_eq!((t.k_h, t.k_h_dot), (diag(1500.0, 30.0), rate));
     }
 
     #[test]

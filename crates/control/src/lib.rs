@@ -9,6 +9,9 @@
 //! - [`reference`]: the operator's wrist pose mapped to the desired flange pose, held
 //!   while the operator's site is silent;
 //! - [`hold`]: the K_h tracked when estimates may stop: the safe stiffness, blended;
+//! - [`shell`]: what both solvers do around their step at every robot state (engage,
+//!   anchor, hold, brake, limits), the same in the processes, the experiments and rerun;
+//! - [`solvers`]: the two solvers as the shell drives them, with their other inputs;
 //! - [`limits`]: the share of a null-space step that keeps every joint inside its limits;
 //! - [`task`]: both solvers for a task of fewer DoF (the peg's axis free: 2 DoF of
 //!   redundancy), beyond the paper;
@@ -24,7 +27,9 @@ pub mod hold;
 pub mod limits;
 pub mod min_effort;
 pub mod reference;
+pub mod shell;
 pub mod solver_config;
+pub mod solvers;
 pub mod stiffness;
 pub mod switch;
 pub mod task;

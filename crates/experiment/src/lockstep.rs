@@ -1,30 +1,37 @@
 //! The live graph in lock-step: one call of [`LockStep::tick`] is one FRI cycle of the
-//! default graph, every process's decision made in order in this thread, with simulated
-//! time only.
+//! default graph, every process's decision made in order in this thread by the code the
+//! processes run, with simulated time only.
 //!
 //! - robot-sim: [`Kuka`] (the controller side of FRI, the LWR's dynamics, the peg in the
 //!   hole) fills a measurement, which goes over the wire format (encoded, decoded) to
-//! - fri-bridge: [`Remote::tick`] answers it (the soft switch on the robot's external
-//!   force, the blend of q_e and q_c, K_c, the safety layer, the Cartesian baseline) with
-//!   the targets computed from the previous state (`targets = "previous-tick"`);
+//! - fri-bridge: [`Cycle`], fri-bridge's cycle without its I/O (the targets of the last
+//!   robot/state published, the soft switch on the robot's external force, the blend of
+//!   q_e and q_c, K_c, the safety layer, the Cartesian baseline; `targets =
+//!   "previous-tick"`), answers it and gives the robot/state it publishes;
 //! - the command goes back encoded; the robot takes it and moves one period;
-//! - the solvers (min-effort-solver, cms-cds-solver) step from the state published for the
-//!   measurement, whose q_cmd is the command just sent, toward the operator's reference
-//!   (the same [`TeleopReference`] filter as the live shell), giving the next targets.
+//! - min-effort-solver and cms-cds-solver: each its [`SolverShell`] (engage, anchor at the
+//!   measured flange, the operator's reference, the hold and its brake, limits) around
+//!   its solver, given that robot/state and the motion-capture frame of the cycle, give
+//!   the next targets, stamped with the state's origin as the processes stamp them.
 //!
-//! Not a copy of the live processes' loops: no sockets, shared memory, waits or clocks, so
-//! two runs with the same inputs are identical to the bit.
+//! One departure from the live graph, for the experiments: the Cartesian baseline is given
+//! the operator's reference (the solvers'), where fri-bridge reads none and holds the
+//! flange pose of command mode's start. No sockets, shared memory, waits or clocks: two
+//! runs with the same inputs are identical to the bit.
 
-use ipc_types::JointTarget;
+use ipc_types::{FriBridgeCounters, JointTarget, StiffnessEstimate};
 use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
-use teleimp_bridge::{Config, Controller, Inputs, Mode, Remote};
-use teleimp_control::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
-use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
-use teleimp_control::reference::{Registration, SolverReference};
-use teleimp_control::task::{cms_cds_task_step, min_effort_task_step, Task};
+use teleimp_bridge::{Config, Controller, Cycle, Mode, Remote};
+use teleimp_control::cms_cds::{CmsCdsParams, CmsCdsState};
+use teleimp_control::min_effort::MinEffortParams;
+use teleimp_control::reference::ReferenceConfig;
+use teleimp_control::shell::{Outcome, ShellConfig, SolverShell, StateView, Target};
+use teleimp_control::solver_config::{CmsCdsConfig, Variant};
+use teleimp_control::solvers::{CmsCdsSolver, MinEffortSolver};
+use teleimp_control::task::Task;
 use teleimp_control::V7;
-use teleimp_fri::{Command, Measurement, State, CMD_SIZE, MSR_SIZE};
-use teleimp_robot_model::{forward_kinematics, frame_pose, LwrData, LwrModel, PayloadConfig};
+use teleimp_fri::{Measurement, MSR_SIZE};
+use teleimp_robot_model::{LwrModel, PayloadConfig};
 use teleimp_sim::kuka::{Event, KrlDefaults, Kuka};
 use teleimp_sim::{Environment, PegInHole, RobotSim, SimConfig};
 
@@ -44,7 +51,7 @@ pub enum Commanded {
 /// One cycle's record.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tick {
-    /// Seconds since command mode began.
+    /// Seconds since the solvers began to run.
     pub t: f64,
     /// Measured and commanded joint positions.
     pub q: V7,
@@ -84,29 +91,41 @@ impl Environment for World {
 /// The graph and its robot.
 pub struct LockStep {
     pub kuka: Kuka<World>,
-    remote: Remote,
+    bridge: Cycle,
+    bridge_counters: FriBridgeCounters,
     pub model: LwrModel,
-    data: LwrData,
-    pub min_effort: MinEffortParams,
+    min_effort: SolverShell<MinEffortSolver>,
+    cms_cds: SolverShell<CmsCdsSolver>,
     /// The minimum-effort controller's gradient gain while it is switched on.
     alpha: f64,
     pub min_effort_on: bool,
     /// Whether min-effort-solver is in the graph at all (false: fri-bridge follows q_c
-    /// alone).
+    /// alone; min-effort still steps, for C_g, without sending).
     pub min_effort_running: bool,
-    pub cms: CmsCdsParams,
-    /// The solvers' task (the whole flange pose, or the peg's axis free).
-    pub task: Task,
-    commanded: Commanded,
-    cms_state: Option<CmsCdsState>,
+    /// The estimate published for this cycle (the estimator's K_h and K_h_dot).
     pub k_h: Matrix6<f64>,
     pub k_h_dot: Matrix6<f64>,
-    /// The solvers' anchor and the operator's reference (their shell's).
-    reference: SolverReference,
+    /// The latest targets of (min-effort, CMS-CDS), for the next answer.
     targets: [Option<JointTarget>; 2],
-    /// Cycles since command mode began (None: not yet).
+    /// Cycles since the solvers began to run (None: not yet).
     ticks: Option<u64>,
     cycles: u64,
+}
+
+/// A shell's target as the solver process publishes it, computed from the state of origin
+/// `origin_ns`.
+fn joint_target(t: &Target, origin_ns: u64) -> JointTarget {
+    let mut target = JointTarget {
+        q: t.q.into(),
+        qdot: t.qdot.into(),
+        cost: t.step.cost,
+        k_cms: t.step.k_cms,
+        joint_stiffness: t.step.joint_stiffness,
+        stiffness_error: t.step.stiffness_error,
+        ..Default::default()
+    };
+    target.header.origin_ns = origin_ns;
+    target
 }
 
 impl LockStep {
@@ -144,31 +163,39 @@ impl LockStep {
             com: p.com.into(),
         };
         let remote = Remote::new(cfg).map_err(|e| format!("fri-bridge configuration: {e:?}"))?;
-        let mut min_effort = MinEffortParams::for_model(&model);
-        min_effort.w = c.w(&model);
-        let cms = CmsCdsParams {
+        let shell = ShellConfig::new(&ReferenceConfig::default(), 0.001)
+            .map_err(|(key, why)| format!("{key}: {why}"))?;
+        let task = if c.relaxed {
+            Task::AxisFree
+        } else {
+            Task::Full
+        };
+        let mut min_effort = MinEffortSolver {
+            params: MinEffortParams::for_model(&model),
+            task,
+        };
+        min_effort.params.w = c.w(&model);
+        let mut cms_cds = CmsCdsSolver::new(&CmsCdsConfig::default())?;
+        cms_cds.variant = match commanded {
+            Commanded::CmsOnly => Variant::CmsOnly,
+            _ => Variant::CmsCds,
+        };
+        cms_cds.task = task;
+        cms_cds.params = CmsCdsParams {
             weights: c.norm_weights(),
             ..CmsCdsParams::default()
         };
         Ok(Self {
             kuka,
-            remote,
-            data: LwrData::default(),
-            min_effort,
+            bridge: Cycle::new(remote),
+            bridge_counters: FriBridgeCounters::default(),
+            min_effort: SolverShell::new(model.clone(), min_effort, shell),
+            cms_cds: SolverShell::new(model.clone(), cms_cds, shell),
             alpha: c.alpha,
             min_effort_on: true,
             min_effort_running: true,
-            cms,
-            task: if c.relaxed {
-                Task::AxisFree
-            } else {
-                Task::Full
-            },
-            commanded,
-            cms_state: None,
             k_h: c.k_h(),
             k_h_dot: Matrix6::zeros(),
-            reference: SolverReference::new(Registration::default()),
             targets: [None; 2],
             ticks: None,
             cycles: 0,
@@ -176,8 +203,8 @@ impl LockStep {
         })
     }
 
-    /// Runs cycles until the robot is in command mode (the KUKA controller's
-    /// quality ramp-up and the switch to joint impedance), at most `max` of them.
+    /// Runs cycles until the solvers run (the KUKA controller's quality ramp-up and the
+    /// switch to joint impedance), at most `max` of them.
     pub fn enter_command_mode(&mut self, max: u64) -> Result<(), String> {
         while self.ticks.is_none() {
             if self.cycles >= max {
@@ -188,20 +215,21 @@ impl LockStep {
         Ok(())
     }
 
-    /// The flange pose the solvers anchored at when command mode began.
+    /// The flange pose the solvers anchored at when they began to run.
     pub fn anchor(&self) -> Option<Isometry3<f64>> {
-        self.reference.anchored()
+        self.cms_cds.anchor()
     }
 
     /// The CMS-CDS state (K_s, k_cms), once engaged.
     pub fn cms_state(&self) -> Option<&CmsCdsState> {
-        self.cms_state.as_ref()
+        self.cms_cds.solver().state()
     }
 
     /// One FRI cycle; `wrist` is a motion-capture frame (row-major 4x4 wrist pose, seen)
-    /// arriving during it, for the solvers' reference. None before command mode.
+    /// arriving during it, for the solvers' reference. None before the solvers run.
     pub fn tick(&mut self, wrist: Option<(&[f64; 16], bool)>) -> Result<Option<Tick>, String> {
         self.cycles += 1;
+        let now_ns = self.cycles * 1_000_000;
         let t = self.ticks.map_or(0.0, |k| k as f64 * 0.001);
         let mut msr = Measurement::default();
         self.kuka.begin_cycle(&mut msr, self.cycles as f64 * 0.001);
@@ -209,19 +237,10 @@ impl LockStep {
         msr.encode(&mut bytes);
         let msr = Measurement::decode(&bytes).map_err(|e| format!("measurement: {e:?}"))?;
 
-        let inputs = Inputs {
-            targets: self.targets,
-            k_h: Some(core::array::from_fn(|i| self.k_h[(i / 6, i % 6)])),
-            x_d: match self.commanded {
-                Commanded::Cartesian => self.reference.x_d(),
-                _ => None,
-            },
-            ..Inputs::default()
-        };
-        let answer = self.remote.tick(&msr, &inputs);
-        let mut out = [0u8; CMD_SIZE];
-        answer.command.encode(&mut out);
-        debug_assert!(Command::decode(&out).is_ok());
+        // fri-bridge: the answer from the targets of the last state published.
+        let (mut wait, mut stamps) = self.bridge.wait(&msr, now_ns, now_ns);
+        wait.done(&self.targets);
+        let (answer, out) = self.bridge.answer(&msr, &wait, &mut self.bridge_counters);
         match self.kuka.on_datagram(&out) {
             Event::Stopped(why) => return Err(format!("the robot stopped at t = {t:.3} s: {why}")),
             Event::Invalid(e) => return Err(format!("the robot refused a command: {e:?}")),
@@ -232,110 +251,77 @@ impl LockStep {
         if end.dropped_to_monitor || end.fault {
             return Err(format!("the robot left command mode at t = {t:.3} s"));
         }
+        stamps.sent_ns = now_ns;
+        let (command, _) = self
+            .bridge
+            .sent(&answer, &stamps, true, &mut self.bridge_counters);
+        let state = (self.bridge.state_after(&msr, &answer, now_ns))
+            .ok_or("fri-bridge publishes robot/state before its answer (this-tick)")?;
+        self.bridge.published(&state, now_ns);
 
-        // The solvers' steps from the state published for this measurement: in command
-        // mode, from its q_cmd, the command just sent (previous-tick). The targets go to
-        // Remote::tick directly, so they carry no origin stamps.
-        if msr.state != State::Command {
-            self.targets = [None; 2];
-            self.cms_state = None;
-            self.reference.disengage();
-            return Ok(None);
-        }
-        let q_cmd = V7::from(answer.q);
-        let (model, data) = (&self.model, &mut self.data);
-        // Both solvers engage at the first command: min-effort always, CMS-CDS where
-        // J K_s^-1 J^T is regular (else it sends nothing, as cms-cds-solver would).
-        let (cms_state, ticks) = (&mut self.cms_state, &mut self.ticks);
-        let (k_h, cms) = (&self.k_h, &self.cms);
-        self.reference.anchor(|| {
-            *cms_state = CmsCdsState::engage(model, data, &q_cmd, k_h, cms);
-            *ticks = Some(0);
-            forward_kinematics(model, data, &q_cmd);
-            Some(frame_pose(model, data, model.tip))
-        });
-        if let Some((pose, seen)) = wrist {
-            self.reference.feed(pose, seen);
-        }
-        let x_d = self.reference.x_d().ok_or("the solvers have no anchor")?;
-
-        self.min_effort.alpha = if self.min_effort_on { self.alpha } else { 0.0 };
-        let me = match self.task {
-            Task::Full => Some(min_effort_step(
-                model,
-                data,
-                &q_cmd,
-                &x_d,
-                &Vector6::zeros(),
-                &self.min_effort,
-                0.001,
-            )),
-            task => min_effort_task_step(model, data, &q_cmd, &x_d, task, &self.min_effort, 0.001),
-        }
-        .ok_or("min-effort: the task Jacobian is singular")?;
-        let q_e = JointTarget {
-            q: me.q.into(),
-            cost: me.cost,
-            ..Default::default()
+        // The solvers, woken by that state, with this cycle's estimate and frame.
+        let view = StateView {
+            run: state.solvers_run(),
+            q: state.q,
+            q_cmd: state.q_cmd,
         };
-        let cms = self.cms_state.as_mut().and_then(|st| {
-            let step = match self.commanded {
-                Commanded::CmsOnly => {
-                    cms_only_step(model, data, st, &q_cmd, &x_d, &self.k_h, &self.cms, 0.001)
-                }
-                _ if self.task != Task::Full => cms_cds_task_step(
-                    model,
-                    data,
-                    st,
-                    &q_cmd,
-                    &x_d,
-                    self.task,
-                    &self.k_h,
-                    &self.k_h_dot,
-                    answer.q_c_share,
-                    &self.cms,
-                    0.001,
-                ),
-                _ => cms_cds_step(
-                    model,
-                    data,
-                    st,
-                    &q_cmd,
-                    &x_d,
-                    &self.k_h,
-                    &self.k_h_dot,
-                    answer.q_c_share,
-                    &self.cms,
-                    0.001,
-                ),
-            }?;
-            Some(JointTarget {
-                q: step.q.into(),
-                k_cms: step.k_cms,
-                joint_stiffness: st.joint_stiffness().into(),
-                stiffness_error: step.stiffness_error,
-                ..Default::default()
-            })
-        });
-        self.targets = [self.min_effort_running.then_some(q_e), cms];
+        let frame = |feed: &mut dyn FnMut(&[f64; 16], bool)| {
+            if let Some((pose, seen)) = wrist {
+                feed(pose, seen);
+            }
+            Ok::<_, String>(wrist.is_some() as usize)
+        };
+        let estimate = Some((self.k_h, self.k_h_dot));
+        let cms_cds = self.cms_cds.solver_mut();
+        cms_cds.inputs(now_ns, estimate, Some(command.q_c_share));
+        self.min_effort.solver_mut().params.alpha =
+            if self.min_effort_on { self.alpha } else { 0.0 };
+        let me = self.min_effort.on_state(now_ns, &view, frame)?;
+        let cms = self.cms_cds.on_state(now_ns, &view, frame)?;
+        let origin = state.header.origin_ns;
+        let me = match me {
+            Outcome::Idle => None,
+            Outcome::Skipped => return Err("min-effort: the task Jacobian is singular".into()),
+            Outcome::Target(t) => Some(t),
+        };
+        let cms = match cms {
+            Outcome::Target(t) => Some(t),
+            _ => None,
+        };
+        self.targets = [
+            me.filter(|_| self.min_effort_running)
+                .map(|t| joint_target(&t, origin)),
+            cms.map(|t| joint_target(&t, origin)),
+        ];
+        let mut k_h = StiffnessEstimate::default();
+        for (i, v) in k_h.k_h.iter_mut().enumerate() {
+            *v = self.k_h[(i / 6, i % 6)];
+        }
+        let running = [self.min_effort_running, true];
+        self.bridge.next((None, false), Some(k_h), running);
+        if let Controller::Cartesian = self.bridge.config().controller {
+            self.bridge.reference(self.cms_cds.x_d());
+        }
+        let (Some(me), Some(x_d)) = (me, self.min_effort.x_d()) else {
+            return Ok(None);
+        };
 
+        self.ticks = Some(self.ticks.map_or(1, |k| k + 1));
         let f = &msr.est_ext_tcp_ft;
-        let tick = Tick {
+        Ok(Some(Tick {
             t,
             q: V7::from(msr.msr_jnt_pos.map(f64::from)),
-            q_cmd,
+            q_cmd: V7::from(answer.q),
             force: Vector3::new(f[0] as f64, f[1] as f64, f[2] as f64),
             xi: answer.xi,
             stiffness: V7::from(answer.stiffness),
             add_torque: V7::from(answer.add_torque),
-            c_g: me.cost,
-            k_cms: cms.map_or(0.0, |t| t.k_cms),
-            stiffness_error: cms.map_or(0.0, |t| t.stiffness_error),
+            c_g: me.step.cost,
+            k_cms: cms.map_or(0.0, |t| t.step.k_cms),
+            stiffness_error: cms.map_or(0.0, |t| t.step.stiffness_error),
             x_d,
             k_h: self.k_h,
-        };
-        self.ticks = self.ticks.map(|k| k + 1);
-        Ok(Some(tick))
+        }))
     }
 }
 

@@ -1,0 +1,192 @@
+//! The two null-space solvers as the [`crate::shell::SolverShell`] drives them, with the
+//! inputs each reads besides the robot state: min-effort-solver's q_e (eq. 3-5), and
+//! cms-cds-solver's q_c and K_c (eq. 6-15) with the human stiffness through
+//! [`crate::hold::KhHold`] and the share of q_c the robot executes. The solver processes,
+//! the lock-step experiments and `teleimp rerun` build these and nothing else.
+
+use nalgebra::Vector6;
+use teleimp_robot_model::{LwrData, LwrModel};
+
+use crate::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
+use crate::hold::KhHold;
+use crate::min_effort::{min_effort_step, MinEffortParams};
+use crate::shell::{At, Solver, Step};
+use crate::solver_config::{CmsCdsConfig, MinEffortConfig, Variant};
+use crate::stiffness::spd_6x6;
+use crate::task::{cms_cds_task_step, min_effort_task_step, Task};
+use crate::{M6, V7};
+
+/// q_e: the flange on its reference, C_g descending in the null space (eq. 3-5).
+#[derive(Debug, Clone)]
+pub struct MinEffortSolver {
+    pub params: MinEffortParams,
+    /// The task (the paper's whole pose; the experiments may free the peg's axis).
+    pub task: Task,
+}
+
+impl MinEffortSolver {
+    /// From a validated configuration, for `model` (W from its torque limits).
+    pub fn new(cfg: &MinEffortConfig, model: &LwrModel) -> Self {
+        Self {
+            params: cfg.params(model),
+            task: Task::Full,
+        }
+    }
+}
+
+impl Solver for MinEffortSolver {
+    fn engage(&mut self, _: &LwrModel, _: &mut LwrData, _: &V7) -> bool {
+        true
+    }
+
+    fn step(&mut self, at: At<'_>) -> Option<Step> {
+        let At {
+            model,
+            data,
+            q,
+            x_d,
+            dt,
+        } = at;
+        let step = match self.task {
+            Task::Full => {
+                let no_twist = Vector6::zeros();
+                min_effort_step(model, data, q, x_d, &no_twist, &self.params, dt)
+            }
+            task => min_effort_task_step(model, data, q, x_d, task, &self.params, dt)?,
+        };
+        Some(Step {
+            q: step.q,
+            qdot: step.qdot,
+            cost: step.cost,
+            ..Default::default()
+        })
+    }
+}
+
+/// An estimator/stiffness sample's K_h and K_h_dot (row-major), if K_h is symmetric
+/// positive definite; a non-finite rate entry counts as 0.
+pub fn estimate(k_h: &[f64; 36], k_h_dot: &[f64; 36]) -> Option<(M6, M6)> {
+    let k_dot = M6::from_row_slice(k_h_dot).map(|v| if v.is_finite() { v } else { 0.0 });
+    spd_6x6(k_h).map(|k| (k, k_dot))
+}
+
+/// q_c, k_cms and K_c = k_cms K_s tracking the human's K_h (eq. 6-15).
+#[derive(Debug, Clone)]
+pub struct CmsCdsSolver {
+    pub variant: Variant,
+    pub task: Task,
+    pub params: CmsCdsParams,
+    /// The share of q_c in the command the step starts from (eq. 17's xi as executed).
+    q_c_share: f64,
+    k_h: M6,
+    k_h_dot: M6,
+    /// K_h from the estimates, or the safe stiffness (hold_k_h) while they stop; the joint
+    /// stiffness sent is blended by the same share toward hold_joint_stiffness.
+    hold: KhHold,
+    hold_joint_stiffness: [f64; 7],
+    state: Option<CmsCdsState>,
+}
+
+impl CmsCdsSolver {
+    /// From a validated configuration ([`crate::solver_config::CmsCdsConfig`] checks that
+    /// both stiffnesses are symmetric positive definite).
+    pub fn new(cfg: &CmsCdsConfig) -> Result<Self, &'static str> {
+        let start = cfg
+            .k_h()
+            .ok_or("default_k_h is not symmetric positive definite")?;
+        let safe = cfg
+            .hold_stiffness()
+            .ok_or("hold_k_h is not symmetric positive definite")?;
+        Ok(Self {
+            variant: cfg.variant,
+            task: Task::Full,
+            params: cfg.params(),
+            // Until a command says otherwise, q_c commands alone (eq. 15 as printed).
+            q_c_share: 1.0,
+            k_h: start,
+            k_h_dot: M6::zeros(),
+            hold: KhHold::new(
+                start,
+                safe,
+                (cfg.stiffness_hold_after_ms * 1e6) as u64,
+                (cfg.hold_blend_s * 1e9) as u64,
+                (cfg.resume_blend_s * 1e9) as u64,
+            ),
+            hold_joint_stiffness: cfg.hold_joint_stiffness,
+            state: None,
+        })
+    }
+
+    /// This state's other inputs, at `now_ns`: the estimate that came since the last (if
+    /// usable: [`estimate`]), through the hold; the share of q_c of the newest command, if
+    /// one came and it is a share (else the last is kept).
+    pub fn inputs(&mut self, now_ns: u64, estimate: Option<(M6, M6)>, q_c_share: Option<f64>) {
+        if let Some(share) = q_c_share.filter(|s| (0.0..=1.0).contains(s)) {
+            self.q_c_share = share;
+        }
+        let tracked = self.hold.update(now_ns, estimate);
+        (self.k_h, self.k_h_dot) = (tracked.k_h, tracked.k_h_dot);
+    }
+
+    /// Whether the safe stiffness is tracked because estimates stopped, and how many times
+    /// that began.
+    pub fn stiffness_hold(&self) -> (bool, u64) {
+        (self.hold.holding(), self.hold.holds())
+    }
+
+    /// The K_h tracked now.
+    pub fn k_h(&self) -> &M6 {
+        &self.k_h
+    }
+
+    /// The controller's state (K_s, k_cms), once engaged.
+    pub fn state(&self) -> Option<&CmsCdsState> {
+        self.state.as_ref()
+    }
+}
+
+impl Solver for CmsCdsSolver {
+    /// K_s is computed once, when the solvers begin to run (eq. 6).
+    fn engage(&mut self, model: &LwrModel, data: &mut LwrData, q: &V7) -> bool {
+        self.state = CmsCdsState::engage(model, data, q, &self.k_h, &self.params);
+        self.state.is_some()
+    }
+
+    fn disengage(&mut self) {
+        self.state = None;
+    }
+
+    fn step(&mut self, at: At<'_>) -> Option<Step> {
+        let (st, p) = (self.state.as_mut()?, &self.params);
+        let At {
+            model,
+            data,
+            q,
+            x_d,
+            dt,
+        } = at;
+        let (k_h, k_h_dot, xi) = (&self.k_h, &self.k_h_dot, self.q_c_share);
+        let step = match (self.variant, self.task) {
+            (Variant::CmsOnly, _) => cms_only_step(model, data, st, q, x_d, k_h, p, dt),
+            (Variant::CmsCds, Task::Full) => {
+                cms_cds_step(model, data, st, q, x_d, k_h, k_h_dot, xi, p, dt)
+            }
+            (Variant::CmsCds, task) => {
+                cms_cds_task_step(model, data, st, q, x_d, task, k_h, k_h_dot, xi, p, dt)
+            }
+        }?;
+        let w = self.hold.safe_share();
+        let k_c: [f64; 7] = st.joint_stiffness().into();
+        Some(Step {
+            q: step.q,
+            qdot: step.qdot,
+            cost: step.stiffness_error,
+            k_cms: step.k_cms,
+            joint_stiffness: core::array::from_fn(|i| {
+                (1.0 - w) * k_c[i] + w * self.hold_joint_stiffness[i]
+            }),
+            stiffness_error: step.stiffness_error,
+            frozen: step.frozen,
+        })
+    }
+}
