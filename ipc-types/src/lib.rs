@@ -259,6 +259,56 @@ impl Default for RobotState {
 }
 
 described! {
+/// Which inputs a solver used for one robot/state: each identified by its sample's seq and
+/// stamp_ns (a stamp of 0: none came since the last state), so that a recording of the
+/// session feeds the same inputs through the same code again (`teleimp rerun`).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::InputsUsed")]
+pub struct InputsUsed {
+    /// The robot/state stepped from (its stamp is its origin).
+    pub state_seq: u64,
+    pub state_stamp_ns: u64,
+    /// The sensors/mocap frames fed since the last state, and the newest of them.
+    pub mocap_frames: u64,
+    pub mocap_seq: u64,
+    pub mocap_stamp_ns: u64,
+    /// The estimator/stiffness sample read (cms-cds-solver).
+    pub estimate_seq: u64,
+    pub estimate_stamp_ns: u64,
+    /// The robot/command read for the share of q_c (cms-cds-solver).
+    pub command_seq: u64,
+    pub command_stamp_ns: u64,
+}
+}
+
+described! {
+/// A robot/state a solver handled without a target (the solvers do not run, or it was
+/// skipped), with the inputs it read: with the targets, every state a solver handled, in
+/// the order it handled them.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::SolverIdle")]
+pub struct SolverIdle {
+    /// origin_ns is the state's.
+    pub header: Header,
+    /// CLOCK_MONOTONIC ns when the solver was woken for it.
+    pub woken_ns: u64,
+    /// [`solver_outcome`]: why there is no target.
+    pub outcome: u64,
+    pub inputs: InputsUsed,
+}
+}
+
+/// Why a solver gave no target for a robot/state ([`SolverIdle::outcome`]).
+pub mod solver_outcome {
+    /// The solvers do not run (`RobotState::solvers_run` is false).
+    pub const IDLE: u64 = 0;
+    /// Out of limits, not engaged, or no step.
+    pub const SKIPPED: u64 = 1;
+}
+
+described! {
 /// A solver's candidate next joint command for one tick.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 #[repr(C)]
@@ -281,6 +331,8 @@ pub struct JointTarget {
     /// CLOCK_MONOTONIC ns when the solver was woken for this tick's robot/state (the
     /// computation ends at `header.stamp_ns`, just before the target is published).
     pub woken_ns: u64,
+    /// The inputs this target was computed from.
+    pub inputs: InputsUsed,
 }
 }
 
@@ -918,6 +970,7 @@ samples!(
     StiffnessEstimate,
     RobotState,
     JointTarget,
+    SolverIdle,
     JointCommand,
     LoopTrace,
     RobotTrace,

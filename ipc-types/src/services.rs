@@ -59,6 +59,10 @@ pub const STIFFNESS: ServiceSpec = spec::<StiffnessEstimate>("estimator/stiffnes
 pub const ROBOT_STATE: ServiceSpec = spec::<RobotState>("robot/state", 1000, 1, 4);
 pub const SOLVER_MIN_EFFORT: ServiceSpec = spec::<JointTarget>("solver/min_effort", 1000, 1, 4);
 pub const SOLVER_CMS_CDS: ServiceSpec = spec::<JointTarget>("solver/cms_cds", 1000, 1, 4);
+/// The robot states each solver handled without a target (monitor mode, skipped).
+pub const SOLVER_MIN_EFFORT_IDLE: ServiceSpec =
+    spec::<SolverIdle>("solver/min_effort/idle", 1000, 1, 4);
+pub const SOLVER_CMS_CDS_IDLE: ServiceSpec = spec::<SolverIdle>("solver/cms_cds/idle", 1000, 1, 4);
 pub const ROBOT_COMMAND: ServiceSpec = spec::<JointCommand>("robot/command", 1000, 1, 4);
 pub const TRACE_LOOP: ServiceSpec = spec::<LoopTrace>("trace/loop", 1000, 1, 4);
 /// robot-sim's view of every FRI cycle (published without a wake-up: readers poll).
@@ -107,7 +111,7 @@ pub const CONTROL: ControlSpec = ControlSpec {
 };
 
 /// All services, for tools that walk the whole graph (status, record).
-pub const ALL: [ServiceSpec; 13] = [
+pub const ALL: [ServiceSpec; 15] = [
     EMG,
     FT,
     MOCAP,
@@ -121,6 +125,8 @@ pub const ALL: [ServiceSpec; 13] = [
     HEARTBEAT,
     LINK_CLOCK,
     LINK_ARRIVALS,
+    SOLVER_MIN_EFFORT_IDLE,
+    SOLVER_CMS_CDS_IDLE,
 ];
 
 /// Environment variable that carries the graph prefix to every process.

@@ -46,9 +46,16 @@ fn robot_state() {
 
 #[test]
 fn solver_and_command() {
-    assert_layout!(JointTarget, 232, {
+    assert_layout!(JointTarget, 304, {
         header: 0, q: 24, qdot: 80, cost: 136, compute_ns: 144, k_cms: 152,
-        joint_stiffness: 160, stiffness_error: 216, woken_ns: 224,
+        joint_stiffness: 160, stiffness_error: 216, woken_ns: 224, inputs: 232,
+    });
+    assert_layout!(InputsUsed, 72, {
+        state_seq: 0, state_stamp_ns: 8, mocap_frames: 16, mocap_seq: 24, mocap_stamp_ns: 32,
+        estimate_seq: 40, estimate_stamp_ns: 48, command_seq: 56, command_stamp_ns: 64,
+    });
+    assert_layout!(SolverIdle, 112, {
+        header: 0, woken_ns: 24, outcome: 32, inputs: 40,
     });
     assert_layout!(JointCommand, 296, {
         header: 0, fri_seq: 24, flags: 32, mode: 40, q: 48, stiffness: 104, damping: 160,
@@ -106,6 +113,7 @@ fn type_names_are_explicit_and_crate_independent() {
             StiffnessEstimate::type_name(),
             RobotState::type_name(),
             JointTarget::type_name(),
+            SolverIdle::type_name(),
             JointCommand::type_name(),
             LoopTrace::type_name(),
             RobotTrace::type_name(),
@@ -125,7 +133,7 @@ fn type_names_are_explicit_and_crate_independent() {
 #[test]
 fn descriptions_tile_every_sample_type() {
     use ipc_types::schema::{check_tiling, Described, FieldType, Scalar};
-    assert_eq!(SAMPLE_TYPES.len(), 14);
+    assert_eq!(SAMPLE_TYPES.len(), 15);
     for desc in SAMPLE_TYPES {
         check_tiling(desc, 0).unwrap();
         assert_eq!(desc.fields[0].name, "header", "{}", desc.name);

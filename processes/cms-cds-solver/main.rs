@@ -16,8 +16,8 @@
 #[path = "../common/solver.rs"]
 mod solver;
 
-use ipc_types::services::{ROBOT_COMMAND, SOLVER_CMS_CDS, STIFFNESS};
-use ipc_types::{JointCommand, StiffnessEstimate};
+use ipc_types::services::{ROBOT_COMMAND, SOLVER_CMS_CDS, SOLVER_CMS_CDS_IDLE, STIFFNESS};
+use ipc_types::{InputsUsed, JointCommand, StiffnessEstimate};
 use solver::{Inputs, SolverNode};
 use teleimp_control::solver_config::CmsCdsConfig;
 use teleimp_control::solvers::{estimate, CmsCdsSolver};
@@ -35,6 +35,7 @@ struct CmsCds {
 impl Inputs for CmsCds {
     const NAME: &'static str = "cms-cds-solver";
     const OUTPUT: &'static ipc_types::services::ServiceSpec = &SOLVER_CMS_CDS;
+    const IDLE: &'static ipc_types::services::ServiceSpec = &SOLVER_CMS_CDS_IDLE;
     type Config = CmsCdsConfig;
     type Solver = CmsCdsSolver;
 
@@ -52,13 +53,22 @@ impl Inputs for CmsCds {
 
     /// The newest estimate, if it is usable (else none came this tick), through the hold;
     /// the newest command's share of q_c, if it is one (else the last).
-    fn update(&mut self, now_ns: u64, solver: &mut CmsCdsSolver) -> Result<(), Error> {
-        let share = self.commands.latest()?.map(|c| c.q_c_share);
-        let k_h = self
-            .estimates
-            .latest()?
-            .and_then(|e| estimate(&e.k_h, &e.k_h_dot));
-        solver.inputs(now_ns, k_h, share);
+    fn update(
+        &mut self,
+        now_ns: u64,
+        solver: &mut CmsCdsSolver,
+        used: &mut InputsUsed,
+    ) -> Result<(), Error> {
+        let command = self.commands.latest()?;
+        if let Some(c) = &command {
+            (used.command_seq, used.command_stamp_ns) = (c.header.seq, c.header.stamp_ns);
+        }
+        let e = self.estimates.latest()?;
+        if let Some(e) = &e {
+            (used.estimate_seq, used.estimate_stamp_ns) = (e.header.seq, e.header.stamp_ns);
+        }
+        let k_h = e.and_then(|e| estimate(&e.k_h, &e.k_h_dot));
+        solver.inputs(now_ns, k_h, command.map(|c| c.q_c_share));
         Ok(())
     }
 

@@ -3,14 +3,17 @@
 //! and what the solver reads besides: [`Inputs`]), hands them to the solvers' shell
 //! (`teleimp_control::shell`: engage, anchor, hold, brake, limits, the step; the same shell
 //! the experiments run) and publishes the target with the state's origin_ns, when it was
-//! woken and how long the shell took.
+//! woken, how long the shell took and which inputs it used; a state without a target goes
+//! to the solver's idle service with its inputs, so a recording holds every state the
+//! solver handled and what it read (`teleimp rerun`).
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use ipc_types::services::{ServiceSpec, MOCAP, ROBOT_STATE};
 use ipc_types::SolverCounters;
-use ipc_types::{mocap_valid, monotonic_ns, JointTarget, MocapFrame, RobotState};
+use ipc_types::{mocap_valid, monotonic_ns, InputsUsed, JointTarget, MocapFrame, RobotState};
+use ipc_types::{solver_outcome, SolverIdle};
 use serde::de::DeserializeOwned;
 use teleimp_control::reference::ReferenceConfig;
 use teleimp_control::shell::{self, Outcome, ShellConfig, SolverShell, StateView};
@@ -61,8 +64,9 @@ solver_config!(
 /// solver before each state.
 pub trait Inputs: Sized {
     const NAME: &'static str;
-    /// Where its targets go.
+    /// Where its targets go, and the states without one.
     const OUTPUT: &'static ServiceSpec;
+    const IDLE: &'static ServiceSpec;
     type Config: SolverConfig;
     type Solver: shell::Solver;
 
@@ -72,8 +76,14 @@ pub trait Inputs: Sized {
         cfg: &Self::Config,
         model: &LwrModel,
     ) -> Result<(Self, Self::Solver), Error>;
-    /// Called on every robot/state, woken at `now_ns`, before the shell.
-    fn update(&mut self, _now_ns: u64, _solver: &mut Self::Solver) -> Result<(), Error> {
+    /// Called on every robot/state, woken at `now_ns`, before the shell; notes in `used`
+    /// which samples it read.
+    fn update(
+        &mut self,
+        _now_ns: u64,
+        _solver: &mut Self::Solver,
+        _used: &mut InputsUsed,
+    ) -> Result<(), Error> {
         Ok(())
     }
     /// A line for the start-up message, after the name.
@@ -93,6 +103,7 @@ pub struct SolverNode<I: Inputs> {
     shell: SolverShell<I::Solver>,
     states: Subscriber<RobotState>,
     targets: Publisher<JointTarget>,
+    idle: Publisher<SolverIdle>,
     mocap: Polled<MocapFrame>,
     woken_ns: u64,
     ticks: u64,
@@ -123,6 +134,7 @@ impl<I: Inputs> Node for SolverNode<I> {
             shell: SolverShell::new(model, solver, shell_cfg),
             states: ctx.subscriber(&ROBOT_STATE)?,
             targets: ctx.publisher(I::OUTPUT)?,
+            idle: ctx.publisher(I::IDLE)?,
             mocap: ctx.polled(&MOCAP)?,
             woken_ns: 0,
             ticks: 0,
@@ -137,24 +149,46 @@ impl<I: Inputs> Node for SolverNode<I> {
     }
 
     fn on_wake(&mut self) -> Result<(), Error> {
-        self.inputs.update(self.woken_ns, self.shell.solver_mut())?;
         let Some(s) = self.states.latest()? else {
             return Ok(());
         };
         self.ticks += 1;
+        let mut used = InputsUsed {
+            state_seq: s.header.seq,
+            state_stamp_ns: s.header.stamp_ns,
+            ..Default::default()
+        };
+        (self.inputs).update(self.woken_ns, self.shell.solver_mut(), &mut used)?;
         let view = StateView {
             run: s.solvers_run(),
             q: s.q,
             q_cmd: s.q_cmd,
         };
-        let (t0, mocap) = (monotonic_ns(), &mut self.mocap);
+        let (t0, mocap, u) = (monotonic_ns(), &mut self.mocap, &mut used);
         let outcome = self.shell.on_state(self.woken_ns, &view, |feed| {
-            mocap.receive_all(|f| feed(&f.wrist_pose, f.valid_mask & mocap_valid::WRIST != 0))
+            mocap.receive_all(|f| {
+                (u.mocap_frames, u.mocap_seq) = (u.mocap_frames + 1, f.header.seq);
+                u.mocap_stamp_ns = f.header.stamp_ns;
+                feed(&f.wrist_pose, f.valid_mask & mocap_valid::WRIST != 0)
+            })
         })?;
         let now = monotonic_ns();
         self.count(now - t0);
-        let Outcome::Target(target) = outcome else {
-            return Ok(());
+        let target = match outcome {
+            Outcome::Target(target) => target,
+            Outcome::Idle | Outcome::Skipped => {
+                let mut idle = SolverIdle {
+                    woken_ns: self.woken_ns,
+                    outcome: match outcome {
+                        Outcome::Idle => solver_outcome::IDLE,
+                        _ => solver_outcome::SKIPPED,
+                    },
+                    inputs: used,
+                    ..Default::default()
+                };
+                (idle.header.stamp_ns, idle.header.origin_ns) = (now, s.header.origin_ns);
+                return Ok(self.idle.send(idle)?);
+            }
         };
         let step = &target.step;
         let mut t = JointTarget {
@@ -166,6 +200,7 @@ impl<I: Inputs> Node for SolverNode<I> {
             joint_stiffness: step.joint_stiffness,
             stiffness_error: step.stiffness_error,
             woken_ns: self.woken_ns,
+            inputs: used,
             ..Default::default()
         };
         t.header.stamp_ns = now;

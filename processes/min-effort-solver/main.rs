@@ -7,7 +7,7 @@
 #[path = "../common/solver.rs"]
 mod solver;
 
-use ipc_types::services::SOLVER_MIN_EFFORT;
+use ipc_types::services::{SOLVER_MIN_EFFORT, SOLVER_MIN_EFFORT_IDLE};
 use solver::{Inputs, SolverNode};
 use teleimp_control::solver_config::MinEffortConfig;
 use teleimp_control::solvers::MinEffortSolver;
@@ -21,6 +21,7 @@ struct MinEffort;
 impl Inputs for MinEffort {
     const NAME: &'static str = "min-effort-solver";
     const OUTPUT: &'static ipc_types::services::ServiceSpec = &SOLVER_MIN_EFFORT;
+    const IDLE: &'static ipc_types::services::ServiceSpec = &SOLVER_MIN_EFFORT_IDLE;
     type Config = MinEffortConfig;
     type Solver = MinEffortSolver;
 

@@ -23,6 +23,7 @@ mod latency_instruments;
 mod model_cli;
 mod netft_live;
 mod record_live;
+mod rerun_live;
 mod sensing_live;
 mod solvers_live;
 mod supervisor_critical;

@@ -16,6 +16,7 @@ mod model;
 mod progress;
 mod record;
 mod replay;
+mod rerun;
 mod status;
 mod tap;
 mod viz;
@@ -169,6 +170,18 @@ enum Cmd {
     /// Publish a recording's samples on their services with the original pacing (or
     /// faster), e.g. recorded EMG into a fresh graph's stiffness-estimator.
     Replay(replay::ReplayArgs),
+    /// Feed a recording's solver inputs through the solvers again, in process, and compare
+    /// every recorded target to the bit.
+    ///
+    /// Each JointTarget (and each state a solver handled without one, solver/*/idle) names
+    /// the inputs it used: the robot/state, the motion-capture frames, the stiffness
+    /// estimate and the command it read. These go through the same shell and solvers the
+    /// processes run (teleimp_control::shell), with the recording's configurations, at the
+    /// times the process was woken. Targets are compared from the first engagement the
+    /// recording holds (a solver's state begins there). Names the first divergence
+    /// (service, seq, field); exits 1 if there is one. A hot swap of the estimator changes
+    /// nothing: its estimates are inputs.
+    Rerun(rerun::RerunArgs),
     /// Serve the running graph to Foxglove (or Lichtblick) over its WebSocket protocol on
     /// 127.0.0.1: every service with the recorder's schemas, decimated (default 100 Hz),
     /// plus the arm's frames, the stiffness ellipsoids and the force arrow. Layout:
@@ -297,6 +310,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Cmd::Viz(args) => viz::run(args, &cli.prefix),
         Cmd::Link(args) => link::run(args, &cli.prefix),
         Cmd::Replay(args) => replay::run(args, &cli.prefix),
+        Cmd::Rerun(args) => rerun::run(args),
     }
 }
 

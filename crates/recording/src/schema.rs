@@ -202,8 +202,17 @@ mod tests {
                 "{}",
                 desc.name
             );
-            // One line per field of the type and of the header, plus the separator and MSG.
-            assert_eq!(text.lines().count(), desc.fields.len() + 2 + 3);
+            // One line per field of the type and of each nested type (the header, and
+            // JointTarget's and SolverIdle's InputsUsed), plus a separator and MSG line each.
+            let nested: Vec<&StructDesc> = (desc.fields.iter())
+                .filter_map(|f| match f.ty {
+                    FieldType::Struct(inner) => Some(inner),
+                    _ => None,
+                })
+                .collect();
+            let lines =
+                desc.fields.len() + nested.iter().map(|d| d.fields.len() + 2).sum::<usize>();
+            assert_eq!(text.lines().count(), lines, "{}", desc.name);
             assert_eq!(sample_type(&schema_name(desc)), Some(desc));
         }
         assert!(ros2msg(&ipc_types::StiffnessEstimate::DESC).contains("float64[36] k_h\n"));
@@ -281,7 +290,8 @@ mod tests {
             .iter()
             .filter(|(p, _)| p.starts_with("msg/"))
             .collect();
-        assert_eq!(msgs.len(), SAMPLE_TYPES.len() + 1);
+        // The sample types, the header and InputsUsed.
+        assert_eq!(msgs.len(), SAMPLE_TYPES.len() + 2);
         let cmake = &files.iter().find(|(p, _)| p == "CMakeLists.txt").unwrap().1;
         for (path, text) in &msgs {
             assert!(cmake.contains(&format!("\"{path}\"")), "{path}");
