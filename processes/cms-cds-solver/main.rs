@@ -5,7 +5,7 @@
 //! stop for stiffness_hold_after_ms, the safe hold_k_h, blended) and publishes q_c, k_cms,
 //! the joint stiffness K_c = k_cms K_s and the stiffness error on solver/cms_cds. The loop
 //! around the step (woken by robot/state, the flange reference from sensors/mocap, nothing
-//! unless the solvers run) is the solvers' shared node, processes/common/solver.rs, around
+//! unless the solvers run) is the solvers' shared node, teleimp_nodes::solver (processes/common), around
 //! `teleimp_control::shell`; the solver is `teleimp_control::solvers::CmsCdsSolver`.
 //! K_s is computed once, when the solvers begin to run (eq. 6). `variant = "cms-only"`
 //! fits k_cms by least squares without null-space motion. k_dot is fitted to the share of
@@ -13,14 +13,11 @@
 //! publishes it before the robot/state that wakes this solver): in free motion, where
 //! min-effort's q_e is sent, k_cms tracks K_h at the posture the robot is in.
 
-#[path = "../common/solver.rs"]
-mod solver;
-
 use ipc_types::services::{ROBOT_COMMAND, SOLVER_CMS_CDS, SOLVER_CMS_CDS_IDLE, STIFFNESS};
 use ipc_types::{InputsUsed, JointCommand, StiffnessEstimate};
-use solver::{Inputs, SolverNode};
 use teleimp_control::solver_config::CmsCdsConfig;
 use teleimp_control::solvers::{estimate, CmsCdsSolver};
+use teleimp_nodes::solver::{Inputs, SolverNode};
 use teleimp_robot_model::LwrModel;
 use teleimp_runtime::node::{self, Error};
 use teleimp_runtime::{Context, Polled};

@@ -22,7 +22,7 @@ use clap::Args as ClapArgs;
 use ipc_types::{monotonic_ns, EmgSample, N_EMG};
 use teleimp_lsl::{format_name, Inlet, Lsl};
 
-use crate::acquisition::SourceStats;
+use teleimp_nodes::acquisition::SourceStats;
 
 /// The rate sensors/emg carries.
 const RATE_HZ: f64 = 2000.0;

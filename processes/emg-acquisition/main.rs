@@ -1,6 +1,6 @@
 //! emg-acquisition: 8 EMG channels at 2 kHz on sensors/emg, in 1 ms frames (the samples
 //! due, each stamped with its own due time, with one wake-up of the estimator), by the
-//! sensing processes' shared driver (processes/common/acquisition.rs).
+//! sensing processes' shared driver (processes/common/src/acquisition.rs).
 //!
 //! Sources:
 //! - `sim`: the simulated operator (teleimp_sim::operator) running the scripted peg-in-hole
@@ -14,19 +14,16 @@
 
 // The driver serves all three sensing processes; this one leaves parts of it unused (a
 // network source's stale periods and clock start, ft-acquisition's).
-#[allow(dead_code)]
-#[path = "../common/acquisition.rs"]
-mod acquisition;
 mod lsl;
 
 use std::time::Duration;
 
-use acquisition::{
-    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
-};
 use ipc_types::services::{ServiceSpec, EMG};
 use ipc_types::{EmgCounters, EmgSample, N_EMG};
 use lsl::{LslArgs, LslSource};
+use teleimp_nodes::acquisition::{
+    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+};
 use teleimp_replay::Cursor;
 use teleimp_runtime::node::{self, Error};
 use teleimp_sim::operator::{EmgGenerator, Operator};

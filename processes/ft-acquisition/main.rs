@@ -1,5 +1,5 @@
 //! ft-acquisition: the wrist force/torque sensor at 200 Hz on sensors/ft, by the sensing
-//! processes' shared driver (processes/common/acquisition.rs); its heartbeat counters are
+//! processes' shared driver (processes/common/src/acquisition.rs); its heartbeat counters are
 //! ipc_types::FtCounters. Sources (`--source`):
 //! - `netft`: an ATI Net F/T over RDT on UDP (teleimp_netft), or robot-sim's simulated one
 //!   on loopback: the mean of the records that arrived in each period (netft.rs);
@@ -9,17 +9,14 @@
 //!   MCAP recording (`.mcap`), resampled to 200 Hz linearly (teleimp_replay::ft).
 
 // The driver serves all three sensing processes; this one leaves parts of it unused.
-#[allow(dead_code)]
-#[path = "../common/acquisition.rs"]
-mod acquisition;
 mod netft;
 
-use acquisition::{
-    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
-};
 use ipc_types::services::{ServiceSpec, FT};
 use ipc_types::{FtCounters, Wrench};
 use netft::{Netft, NetftArgs};
+use teleimp_nodes::acquisition::{
+    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+};
 use teleimp_replay::{ft, Cursor};
 use teleimp_runtime::node::{self, Error};
 use teleimp_runtime::Context;

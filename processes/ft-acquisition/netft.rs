@@ -19,7 +19,7 @@ use clap::Args as ClapArgs;
 use ipc_types::monotonic_ns;
 use teleimp_netft::{Client, Command, Mean, Refusal, Request, Scale};
 
-use crate::acquisition::SourceStats;
+use teleimp_nodes::acquisition::SourceStats;
 
 /// The flags of source `netft`.
 #[derive(ClapArgs, Debug)]

@@ -2,15 +2,12 @@
 //!
 //! It publishes q_e on solver/min_effort. The loop around the step (woken by robot/state,
 //! the flange reference from sensors/mocap, nothing unless the solvers run) is the
-//! solvers' shared node, processes/common/solver.rs, around `teleimp_control::shell`.
-
-#[path = "../common/solver.rs"]
-mod solver;
+//! solvers' shared node, teleimp_nodes::solver (processes/common), around `teleimp_control::shell`.
 
 use ipc_types::services::{SOLVER_MIN_EFFORT, SOLVER_MIN_EFFORT_IDLE};
-use solver::{Inputs, SolverNode};
 use teleimp_control::solver_config::MinEffortConfig;
 use teleimp_control::solvers::MinEffortSolver;
+use teleimp_nodes::solver::{Inputs, SolverNode};
 use teleimp_robot_model::LwrModel;
 use teleimp_runtime::node::{self, Error};
 use teleimp_runtime::Context;

@@ -1,6 +1,6 @@
 //! mocap-acquisition: the operator's arm (wrist pose, elbow and shoulder markers) at 200 Hz
 //! on sensors/mocap, by the sensing processes' shared driver
-//! (processes/common/acquisition.rs).
+//! (processes/common/src/acquisition.rs).
 //!
 //! Sources:
 //! - `sim`: the simulated operator's arm (teleimp_sim::arm) in the scenario's peg-in-hole
@@ -14,21 +14,18 @@
 
 // The driver serves all three sensing processes; this one leaves parts of it unused (a
 // network source's stale periods and clock start, ft-acquisition's).
-#[allow(dead_code)]
-#[path = "../common/acquisition.rs"]
-mod acquisition;
 mod natnet;
 
 use std::path::PathBuf;
 
 use std::time::Duration;
 
-use acquisition::{
-    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
-};
 use ipc_types::services::{ServiceSpec, MOCAP};
 use ipc_types::{MocapCounters, MocapFrame};
 use natnet::{Natnet, NatnetArgs};
+use teleimp_nodes::acquisition::{
+    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+};
 use teleimp_replay::{mocap, Cursor};
 use teleimp_runtime::config;
 use teleimp_runtime::node::{self, Error};

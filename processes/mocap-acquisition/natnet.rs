@@ -37,7 +37,7 @@ use teleimp_natnet::{
 use teleimp_replay::mocap;
 use teleimp_runtime::config;
 
-use crate::acquisition::SourceStats;
+use teleimp_nodes::acquisition::SourceStats;
 
 const REGISTRATION_TOML: &str = include_str!("../../configs/mocap/natnet.toml");
 

@@ -1,4 +1,4 @@
-//! The live node both null-space solvers share (included by their mains with `#[path]`):
+//! The live node both null-space solvers share:
 //! woken by each robot/state, it reads the inputs that arrived (the motion-capture frames,
 //! and what the solver reads besides: [`Inputs`]), hands them to the solvers' shell
 //! (`teleimp_control::shell`: engage, anchor, hold, brake, limits, the step; the same shell

@@ -1,5 +1,4 @@
-//! The acquisition driver the sensing processes share (included by their mains with
-//! `#[path]`): one sensor stream at its own rate on an absolute-time sample clock
+//! The acquisition driver the sensing processes share: one sensor stream at its own rate on an absolute-time sample clock
 //! (teleimp_runtime::clock), from any [`Source`].
 //!
 //! Each wake-up takes the samples due by then (a frame of them for a fast stream: 2 kHz EMG
