@@ -4,10 +4,10 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use std::hint::black_box;
-use teleimp_control::cms_cds::{cms_cds_step, CmsCdsParams, CmsCdsState};
+use teleimp_control::cms_cds::{cms_cds_step, CmsCdsParams, CmsCdsState, Desired};
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
 use teleimp_control::switch::{SoftSwitch, SwitchParams};
-use teleimp_control::V7;
+use teleimp_control::{At, V7};
 use teleimp_robot_model::{forward_kinematics, frame_pose, lwr4plus, LwrData};
 
 fn bench(c: &mut Criterion) {
@@ -20,13 +20,15 @@ fn bench(c: &mut Criterion) {
     c.bench_function("min-effort step", |b| {
         b.iter(|| {
             min_effort_step(
-                &model,
-                &mut d,
-                black_box(&q),
-                &x_d,
+                At {
+                    model: &model,
+                    data: &mut d,
+                    q: black_box(&q),
+                    x_d: &x_d,
+                    dt: 0.001,
+                },
                 &Vector6::zeros(),
                 &me,
-                0.001,
             )
         })
     });
@@ -43,16 +45,20 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let mut s = state;
             cms_cds_step(
-                &model,
-                &mut d,
+                At {
+                    model: &model,
+                    data: &mut d,
+                    q: black_box(&q),
+                    x_d: &x_d,
+                    dt: 0.001,
+                },
                 &mut s,
-                black_box(&q),
-                &x_d,
-                &k_h,
-                &Matrix6::zeros(),
-                1.0,
+                &Desired {
+                    k_h: &k_h,
+                    k_h_dot: &Matrix6::zeros(),
+                    xi: 1.0,
+                },
                 &p,
-                0.001,
             )
         })
     });

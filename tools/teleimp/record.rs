@@ -390,12 +390,15 @@ fn record(args: RecordArgs, prefix: &str) -> Result<(), Error> {
             args.flush_seconds,
             args.drain_ms
         );
+        let graph = Watched {
+            ctx: &ctx,
+            config: &config,
+            prefix,
+            selection: &selection,
+        };
         drain_loop(
             &args,
-            &ctx,
-            &config,
-            prefix,
-            &selection,
+            &graph,
             &tx,
             &mut taps,
             &mut known,
@@ -563,19 +566,30 @@ fn discover(
     Ok(found)
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The graph the recorder watches: its node, the iceoryx2 configuration, the prefix and
+/// which services to record.
+struct Watched<'a> {
+    ctx: &'a Context,
+    config: &'a iceoryx2::config::Config,
+    prefix: &'a str,
+    selection: &'a Selection,
+}
+
 fn drain_loop(
     args: &RecordArgs,
-    ctx: &Context,
-    config: &iceoryx2::config::Config,
-    prefix: &str,
-    selection: &Selection,
+    graph: &Watched,
     tx: &SyncSender<ToWriter>,
     taps: &mut Vec<Tapped>,
     known: &mut HashSet<String>,
     heartbeat: &mut HeartbeatSender,
     progress: &WriterProgress,
 ) -> Result<(), Error> {
+    let Watched {
+        ctx,
+        config,
+        prefix,
+        selection,
+    } = *graph;
     let waitset = ctx.waitset()?;
     let _drain = waitset
         .attach_interval(Duration::from_millis(args.drain_ms))

@@ -5,7 +5,7 @@
 //! stiffness (J#)^T K_c J# (eq. 7) equals (J K_c^-1 J^T)^-1 and J# does not depend on
 //! k_cms: K_real(q, k) = k M^-1 with M = J K_s^-1 J^T.
 
-use nalgebra::{Isometry3, Matrix6, SMatrix, Vector2, Vector6};
+use nalgebra::{Matrix6, SMatrix, Vector2, Vector6};
 use teleimp_robot_model::{
     forward_kinematics, frame_jacobian, frame_pose, jacobian_derivatives, pose_error, Jacobian,
     LwrData, LwrModel,
@@ -13,7 +13,7 @@ use teleimp_robot_model::{
 
 use crate::limits::null_space_share;
 use crate::stiffness::{stiffness_error_norm, vect, Vect};
-use crate::{M6, M7, V7};
+use crate::{At, M6, M7, V7};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CmsCdsParams {
@@ -228,6 +228,16 @@ impl CmsCdsState {
     }
 }
 
+/// The stiffness a CMS-CDS step tracks: the human's K_h, its rate K_h_dot, and xi, the
+/// share of q_c in the command the step starts from (eq. 17 as executed: 1 where q_c
+/// commands alone).
+#[derive(Debug, Clone, Copy)]
+pub struct Desired<'a> {
+    pub k_h: &'a M6,
+    pub k_h_dot: &'a M6,
+    pub xi: f64,
+}
+
 /// What one step gives.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CmsCdsStep {
@@ -257,19 +267,20 @@ pub struct CmsCdsStep {
 /// the robot executes, so with xi = 0 k_cms tracks K_h at the posture min-effort chooses
 /// (CMS alone) and the null-space step is only proposed.
 /// None if J K_s^-1 J^T is singular (the arm is stretched): hold still.
-#[allow(clippy::too_many_arguments)]
 pub fn cms_cds_step(
-    model: &LwrModel,
-    data: &mut LwrData,
+    at: At<'_>,
     state: &mut CmsCdsState,
-    q: &V7,
-    x_d: &Isometry3<f64>,
-    k_h: &M6,
-    k_h_dot: &M6,
-    xi: f64,
+    desired: &Desired<'_>,
     p: &CmsCdsParams,
-    dt: f64,
 ) -> Option<CmsCdsStep> {
+    let At {
+        model,
+        data,
+        q,
+        x_d,
+        dt,
+    } = at;
+    let Desired { k_h, k_h_dot, xi } = *desired;
     forward_kinematics(model, data, q);
     let j = frame_jacobian(model, data, model.tip);
     let flange = frame_pose(model, data, model.tip);
@@ -345,17 +356,19 @@ pub fn cms_cds_step(
 
 /// The CMS-only variant: k_cms fitted by least squares at every step, no null-space
 /// motion (qdot = J# K_p e_p).
-#[allow(clippy::too_many_arguments)]
 pub fn cms_only_step(
-    model: &LwrModel,
-    data: &mut LwrData,
+    at: At<'_>,
     state: &mut CmsCdsState,
-    q: &V7,
-    x_d: &Isometry3<f64>,
     k_h: &M6,
     p: &CmsCdsParams,
-    dt: f64,
 ) -> Option<CmsCdsStep> {
+    let At {
+        model,
+        data,
+        q,
+        x_d,
+        dt,
+    } = at;
     forward_kinematics(model, data, q);
     let j = frame_jacobian(model, data, model.tip);
     let w = weighted(&j, &state.k_s)?;

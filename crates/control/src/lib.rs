@@ -35,5 +35,15 @@ pub mod switch;
 pub mod task;
 
 pub type V7 = nalgebra::SVector<f64, 7>;
+
+/// Where a step starts, for every step function: the model and its data, the joints q,
+/// the flange pose x_d to reach, the period dt.
+pub struct At<'a> {
+    pub model: &'a teleimp_robot_model::LwrModel,
+    pub data: &'a mut teleimp_robot_model::LwrData,
+    pub q: &'a V7,
+    pub x_d: &'a nalgebra::Isometry3<f64>,
+    pub dt: f64,
+}
 pub type M7 = nalgebra::SMatrix<f64, 7, 7>;
 pub type M6 = nalgebra::Matrix6<f64>;

@@ -1,14 +1,14 @@
 //! The minimum-effort null-space controller (eq. 3-5): keep the flange on its reference
 //! while the redundancy descends the gravity-torque cost C_g.
 
-use nalgebra::{Isometry3, Matrix6, Vector6};
+use nalgebra::{Matrix6, Vector6};
 use teleimp_robot_model::{
     forward_kinematics, frame_jacobian, frame_pose, gravity_derivative, gravity_torque, pose_error,
-    Jacobian, LwrData, LwrModel,
+    Jacobian, LwrModel,
 };
 
 use crate::limits::null_space_share;
-use crate::{M7, V7};
+use crate::{At, M7, V7};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MinEffortParams {
@@ -116,16 +116,14 @@ pub fn limited_qdot(
 /// qdot_e = J^+ (xdot_d + K_p e_p) - alpha (I - J^+ J) grad C_g,
 /// its null-space part shortened near a joint limit ([`crate::limits`]), capped uniformly to
 /// the joint speed limit, then q_e = q + qdot_e dt.
-#[allow(clippy::too_many_arguments)]
-pub fn min_effort_step(
-    model: &LwrModel,
-    data: &mut LwrData,
-    q: &V7,
-    x_d: &Isometry3<f64>,
-    xdot_d: &Vector6<f64>,
-    p: &MinEffortParams,
-    dt: f64,
-) -> MinEffortStep {
+pub fn min_effort_step(at: At<'_>, xdot_d: &Vector6<f64>, p: &MinEffortParams) -> MinEffortStep {
+    let At {
+        model,
+        data,
+        q,
+        x_d,
+        dt,
+    } = at;
     forward_kinematics(model, data, q);
     let j = frame_jacobian(model, data, model.tip);
     let tau_g = gravity_torque(model, data);

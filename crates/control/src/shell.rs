@@ -43,15 +43,7 @@ pub struct Step {
     pub frozen: bool,
 }
 
-/// Where a step starts: the model and its data, the commanded joints q, the flange pose
-/// x_d to reach, the period dt.
-pub struct At<'a> {
-    pub model: &'a LwrModel,
-    pub data: &'a mut LwrData,
-    pub q: &'a V7,
-    pub x_d: &'a Isometry3<f64>,
-    pub dt: f64,
-}
+pub use crate::At;
 
 /// A null-space solver as the shell drives it.
 pub trait Solver {
@@ -334,7 +326,7 @@ mod tests {
     fn flange(q: &[f64; 7]) -> Isometry3<f64> {
         let (m, mut d) = (teleimp_robot_model::lwr4plus(), LwrData::default());
         forward_kinematics(&m, &mut d, &V7::from(*q));
-        frame_pose(&m, &mut d, m.tip)
+        frame_pose(&m, &d, m.tip)
     }
 
     #[test]

@@ -7,7 +7,7 @@
 use nalgebra::Vector6;
 use teleimp_robot_model::{LwrData, LwrModel};
 
-use crate::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState};
+use crate::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState, Desired};
 use crate::hold::KhHold;
 use crate::min_effort::{min_effort_step, MinEffortParams};
 use crate::shell::{At, Solver, Step};
@@ -40,19 +40,9 @@ impl Solver for MinEffortSolver {
     }
 
     fn step(&mut self, at: At<'_>) -> Option<Step> {
-        let At {
-            model,
-            data,
-            q,
-            x_d,
-            dt,
-        } = at;
         let step = match self.task {
-            Task::Full => {
-                let no_twist = Vector6::zeros();
-                min_effort_step(model, data, q, x_d, &no_twist, &self.params, dt)
-            }
-            task => min_effort_task_step(model, data, q, x_d, task, &self.params, dt)?,
+            Task::Full => min_effort_step(at, &Vector6::zeros(), &self.params),
+            task => min_effort_task_step(at, task, &self.params)?,
         };
         Some(Step {
             q: step.q,
@@ -158,22 +148,15 @@ impl Solver for CmsCdsSolver {
 
     fn step(&mut self, at: At<'_>) -> Option<Step> {
         let (st, p) = (self.state.as_mut()?, &self.params);
-        let At {
-            model,
-            data,
-            q,
-            x_d,
-            dt,
-        } = at;
-        let (k_h, k_h_dot, xi) = (&self.k_h, &self.k_h_dot, self.q_c_share);
+        let desired = Desired {
+            k_h: &self.k_h,
+            k_h_dot: &self.k_h_dot,
+            xi: self.q_c_share,
+        };
         let step = match (self.variant, self.task) {
-            (Variant::CmsOnly, _) => cms_only_step(model, data, st, q, x_d, k_h, p, dt),
-            (Variant::CmsCds, Task::Full) => {
-                cms_cds_step(model, data, st, q, x_d, k_h, k_h_dot, xi, p, dt)
-            }
-            (Variant::CmsCds, task) => {
-                cms_cds_task_step(model, data, st, q, x_d, task, k_h, k_h_dot, xi, p, dt)
-            }
+            (Variant::CmsOnly, _) => cms_only_step(at, st, &self.k_h, p),
+            (Variant::CmsCds, Task::Full) => cms_cds_step(at, st, &desired, p),
+            (Variant::CmsCds, task) => cms_cds_task_step(at, st, task, &desired, p),
         }?;
         let w = self.hold.safe_share();
         let k_c: [f64; 7] = st.joint_stiffness().into();

@@ -9,21 +9,21 @@
 //! full 6x6 (J K_c^-1 J^T)^-1 of the flange: the robot's joints do not know the task.
 //! Dynamic matrices, since m varies; these run in the experiments, not on the live loop.
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, SymmetricEigen, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, SymmetricEigen, Vector3};
 use teleimp_robot_model::{
     forward_kinematics, frame_jacobian, frame_pose, gravity_derivative, gravity_torque,
-    jacobian_derivatives, pose_error, Jacobian, LwrData, LwrModel,
+    jacobian_derivatives, pose_error, Jacobian,
 };
 
 use crate::cms_cds::{
     j_qc, limit_self_motion, realised_stiffness, weighted, CmsCdsParams, CmsCdsState, CmsCdsStep,
-    SelfMotionFit,
+    Desired, SelfMotionFit,
 };
 use crate::min_effort::{
     effort_cost, effort_gradient, limited_qdot, MinEffortParams, MinEffortStep,
 };
 use crate::stiffness::{stiffness_error_norm, vect, Vect};
-use crate::V7;
+use crate::{At, V7};
 
 /// Which part of the flange pose the task holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,14 +104,17 @@ fn v7(v: &DVector<f64>) -> V7 {
 /// alpha (I - J_t^+ J_t) grad C_g, the null-space part shortened near a joint limit, capped
 /// to the joint speed limit. None if J_t is singular.
 pub fn min_effort_task_step(
-    model: &LwrModel,
-    data: &mut LwrData,
-    q: &V7,
-    x_d: &Isometry3<f64>,
+    at: At<'_>,
     task_dofs: Task,
     p: &MinEffortParams,
-    dt: f64,
 ) -> Option<MinEffortStep> {
+    let At {
+        model,
+        data,
+        q,
+        x_d,
+        dt,
+    } = at;
     forward_kinematics(model, data, q);
     let j = frame_jacobian(model, data, model.tip);
     let flange = frame_pose(model, data, model.tip);
@@ -142,20 +145,21 @@ pub fn min_effort_task_step(
 /// ydot, a joint limit shortens lambda_dot and k_dot is fitted again, as it is to the
 /// share `xi` of the self-motion the robot executes. None if J K_s^-1 J^T or J_t is
 /// singular.
-#[allow(clippy::too_many_arguments)]
 pub fn cms_cds_task_step(
-    model: &LwrModel,
-    data: &mut LwrData,
+    at: At<'_>,
     state: &mut CmsCdsState,
-    q: &V7,
-    x_d: &Isometry3<f64>,
     task_dofs: Task,
-    k_h: &Matrix6<f64>,
-    k_h_dot: &Matrix6<f64>,
-    xi: f64,
+    desired: &Desired<'_>,
     p: &CmsCdsParams,
-    dt: f64,
 ) -> Option<CmsCdsStep> {
+    let At {
+        model,
+        data,
+        q,
+        x_d,
+        dt,
+    } = at;
+    let Desired { k_h, k_h_dot, xi } = *desired;
     forward_kinematics(model, data, q);
     let j = frame_jacobian(model, data, model.tip);
     let flange = frame_pose(model, data, model.tip);
@@ -230,7 +234,8 @@ mod tests {
     use super::*;
     use crate::cms_cds::cms_cds_step;
     use crate::min_effort::min_effort_step;
-    use nalgebra::{Translation3, UnitQuaternion, Vector6};
+    use nalgebra::{Matrix6, Translation3, UnitQuaternion, Vector6};
+    use teleimp_robot_model::{LwrData, LwrModel};
 
     const Q: [f64; 7] = [0.3, -0.9, -0.6, 1.4, 0.5, -1.1, 0.2];
 
@@ -279,17 +284,21 @@ mod tests {
             for _ in 0..2000 {
                 let kd = Matrix6::zeros();
                 let s = cms_cds_task_step(
-                    &model,
-                    &mut d,
+                    At {
+                        model: &model,
+                        data: &mut d,
+                        q: &q,
+                        x_d: &x_d,
+                        dt: 0.001,
+                    },
                     &mut st,
-                    &q,
-                    &x_d,
                     task,
-                    &k_h(),
-                    &kd,
-                    1.0,
+                    &Desired {
+                        k_h: &k_h(),
+                        k_h_dot: &kd,
+                        xi: 1.0,
+                    },
                     &cp,
-                    0.001,
                 )
                 .unwrap();
                 errors.push(s.stiffness_error);
@@ -313,8 +322,29 @@ mod tests {
         let x_d = reference(&model, &q);
         let mut d = LwrData::default();
         let p = MinEffortParams::for_model(&model);
-        let a = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001);
-        let b = min_effort_task_step(&model, &mut d, &q, &x_d, Task::Full, &p, 0.001).unwrap();
+        let a = min_effort_step(
+            At {
+                model: &model,
+                data: &mut d,
+                q: &q,
+                x_d: &x_d,
+                dt: 0.001,
+            },
+            &Vector6::zeros(),
+            &p,
+        );
+        let b = min_effort_task_step(
+            At {
+                model: &model,
+                data: &mut d,
+                q: &q,
+                x_d: &x_d,
+                dt: 0.001,
+            },
+            Task::Full,
+            &p,
+        )
+        .unwrap();
         assert!((a.qdot - b.qdot).amax() < 1e-9, "{} vs {}", a.qdot, b.qdot);
 
         let cp = CmsCdsParams::default();
@@ -322,30 +352,38 @@ mod tests {
         let mut s2 = s1;
         let kd = Matrix6::identity() * 3.0;
         let a = cms_cds_step(
-            &model,
-            &mut d,
+            At {
+                model: &model,
+                data: &mut d,
+                q: &q,
+                x_d: &x_d,
+                dt: 0.001,
+            },
             &mut s1,
-            &q,
-            &x_d,
-            &k_h(),
-            &kd,
-            1.0,
+            &Desired {
+                k_h: &k_h(),
+                k_h_dot: &kd,
+                xi: 1.0,
+            },
             &cp,
-            0.001,
         )
         .unwrap();
         let b = cms_cds_task_step(
-            &model,
-            &mut d,
+            At {
+                model: &model,
+                data: &mut d,
+                q: &q,
+                x_d: &x_d,
+                dt: 0.001,
+            },
             &mut s2,
-            &q,
-            &x_d,
             Task::Full,
-            &k_h(),
-            &kd,
-            1.0,
+            &Desired {
+                k_h: &k_h(),
+                k_h_dot: &kd,
+                xi: 1.0,
+            },
             &cp,
-            0.001,
         )
         .unwrap();
         assert!((a.qdot - b.qdot).amax() < 1e-9, "{} vs {}", a.qdot, b.qdot);

@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, SMatrix, Vector3, Vector6
 use teleimp_control::cms_cds::*;
 use teleimp_control::min_effort::*;
 use teleimp_control::stiffness::{vect, Vect};
-use teleimp_control::V7;
+use teleimp_control::{At, V7};
 use teleimp_robot_model::*;
 
 const EPS: f64 = 1e-6;
@@ -129,7 +129,17 @@ fn min_effort_run(steps: usize) -> (Vec<f64>, f64, f64, V7) {
     let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
     let (mut costs, mut dp, mut dr) = (vec![], 0.0f64, 0.0f64);
     for _ in 0..steps {
-        let s = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001);
+        let s = min_effort_step(
+            At {
+                model: &model,
+                data: &mut d,
+                q: &q,
+                x_d: &x_d,
+                dt: 0.001,
+            },
+            &Vector6::zeros(),
+            &p,
+        );
         costs.push(s.cost);
         dp = dp.max(s.pose_error.fixed_rows::<3>(0).norm());
         dr = dr.max(s.pose_error.fixed_rows::<3>(3).norm());
@@ -183,16 +193,20 @@ fn fixed_k_h_step(
     p: &CmsCdsParams,
 ) -> Option<CmsCdsStep> {
     cms_cds_step(
-        model,
-        d,
+        At {
+            model,
+            data: d,
+            q,
+            x_d,
+            dt: 0.001,
+        },
         state,
-        q,
-        x_d,
-        k_h,
-        &Matrix6::zeros(),
-        1.0,
+        &Desired {
+            k_h,
+            k_h_dot: &Matrix6::zeros(),
+            xi: 1.0,
+        },
         p,
-        0.001,
     )
 }
 
@@ -217,7 +231,19 @@ fn cms_cds_beats_the_cms_only_optimum_for_a_reachable_target() {
     let mut state = CmsCdsState::engage(&model, &mut d, &q0, &target, &p).unwrap();
     state.k_s = k_s;
     let mut cms = state;
-    let cms_only = cms_only_step(&model, &mut d, &mut cms, &q0, &x_d, &target, &p, 0.001).unwrap();
+    let cms_only = cms_only_step(
+        At {
+            model: &model,
+            data: &mut d,
+            q: &q0,
+            x_d: &x_d,
+            dt: 0.001,
+        },
+        &mut cms,
+        &target,
+        &p,
+    )
+    .unwrap();
     let mut q = q0;
     let mut last = None;
     for _ in 0..5000 {
@@ -258,7 +284,17 @@ fn safeguards_engage_near_singularities() {
         assert!(s.q.iter().all(|v| v.is_finite()) && s.k_cms >= p.k_min);
     }
     let me = MinEffortParams::for_model(&model);
-    let s = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &me, 0.001);
+    let s = min_effort_step(
+        At {
+            model: &model,
+            data: &mut d,
+            q: &q,
+            x_d: &x_d,
+            dt: 0.001,
+        },
+        &Vector6::zeros(),
+        &me,
+    );
     assert!(
         s.damped,
         "min-effort did not switch to damped least squares"
@@ -324,7 +360,17 @@ fn both_solvers_keep_every_joint_inside_its_limits() {
         let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
         let mut drift = 0.0f64;
         for _ in 0..20000 {
-            let s = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001);
+            let s = min_effort_step(
+                At {
+                    model: &model,
+                    data: &mut d,
+                    q: &q,
+                    x_d: &x_d,
+                    dt: 0.001,
+                },
+                &Vector6::zeros(),
+                &p,
+            );
             q = s.q;
             drift = drift.max(s.pose_error.fixed_rows::<3>(0).norm());
             assert!(
@@ -379,7 +425,18 @@ fn k_cms_keeps_tracking_while_the_self_motion_stands_at_a_limit() {
         let mut q = start(k);
         let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
         for _ in 0..20000 {
-            q = min_effort_step(&model, &mut d, &q, &x_d, &Vector6::zeros(), &p, 0.001).q;
+            q = min_effort_step(
+                At {
+                    model: &model,
+                    data: &mut d,
+                    q: &q,
+                    x_d: &x_d,
+                    dt: 0.001,
+                },
+                &Vector6::zeros(),
+                &p,
+            )
+            .q;
         }
         let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
         let Some(mut state) = CmsCdsState::engage(&model, &mut d, &q, &k_h(), &pc) else {
@@ -430,16 +487,20 @@ fn k_cms_tracks_the_posture_the_robot_is_in_when_the_switch_holds_back_the_self_
         let mut proposed: f64 = 0.0;
         for _ in 0..1000 {
             let s = cms_cds_step(
-                &model,
-                &mut d,
+                At {
+                    model: &model,
+                    data: &mut d,
+                    q: &q,
+                    x_d: &x_d,
+                    dt: 0.001,
+                },
                 &mut state,
-                &q,
-                &x_d,
-                &k_up,
-                &Matrix6::zeros(),
-                xi,
+                &Desired {
+                    k_h: &k_up,
+                    k_h_dot: &Matrix6::zeros(),
+                    xi,
+                },
                 &pc,
-                0.001,
             )
             .unwrap();
             proposed = proposed.max(s.lambda_dot.abs());

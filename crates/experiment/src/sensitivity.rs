@@ -10,9 +10,9 @@
 
 use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use serde::Serialize;
-use teleimp_control::cms_cds::{cms_cds_step, CmsCdsParams, CmsCdsState};
+use teleimp_control::cms_cds::{cms_cds_step, CmsCdsParams, CmsCdsState, Desired};
 use teleimp_control::min_effort::{effort_cost, min_effort_step, motion_inverse, MinEffortParams};
-use teleimp_control::V7;
+use teleimp_control::{At, V7};
 use teleimp_robot_model::{
     forward_kinematics, frame_jacobian, frame_pose, gravity_torque, LwrData, LwrModel,
 };
@@ -30,7 +30,17 @@ pub fn descend_c_g(model: &LwrModel, p: &MinEffortParams, q: &V7, max_s: f64) ->
     let mut q = *q;
     let mut last = f64::INFINITY;
     for k in 0..(max_s * 1000.0) as usize {
-        let s = min_effort_step(model, &mut d, &q, &x_d, &Vector6::zeros(), p, 0.001);
+        let s = min_effort_step(
+            At {
+                model,
+                data: &mut d,
+                q: &q,
+                x_d: &x_d,
+                dt: 0.001,
+            },
+            &Vector6::zeros(),
+            p,
+        );
         q = s.q;
         if k % 1000 == 999 {
             if (last - s.cost).abs() <= 1e-7 * s.cost {
@@ -240,16 +250,20 @@ pub fn cms_cds_over_k_h(
         let mut q = *q_a;
         for _ in 0..20_000 {
             let s = cms_cds_step(
-                &model,
-                &mut d,
+                At {
+                    model: &model,
+                    data: &mut d,
+                    q: &q,
+                    x_d: &x_d,
+                    dt: 0.001,
+                },
                 &mut st,
-                &q,
-                &x_d,
-                &k_h,
-                &Matrix6::zeros(),
-                1.0,
+                &Desired {
+                    k_h: &k_h,
+                    k_h_dot: &Matrix6::zeros(),
+                    xi: 1.0,
+                },
                 &p,
-                0.001,
             )
             .ok_or("singular on the way")?;
             q = s.q;
