@@ -12,8 +12,6 @@
 //! - `lsl`: an amplifier's Lab Streaming Layer outlet (lsl.rs), every sample published
 //!   once, as it arrives; heartbeat counters ipc_types::EmgCounters.
 
-// The driver serves all three sensing processes; this one leaves parts of it unused (a
-// network source's stale periods and clock start, ft-acquisition's).
 mod lsl;
 
 use std::time::Duration;

@@ -8,7 +8,6 @@
 //! - `replay`: a CSV file of the layout teleimp_replay::FT or the sensors/ft channel of an
 //!   MCAP recording (`.mcap`), resampled to 200 Hz linearly (teleimp_replay::ft).
 
-// The driver serves all three sensing processes; this one leaves parts of it unused.
 mod netft;
 
 use ipc_types::services::{ServiceSpec, FT};

@@ -12,8 +12,6 @@
 //! - `natnet`: OptiTrack Motive over NatNet (unicast), every frame published as it arrives
 //!   (natnet.rs); heartbeat counters ipc_types::MocapCounters.
 
-// The driver serves all three sensing processes; this one leaves parts of it unused (a
-// network source's stale periods and clock start, ft-acquisition's).
 mod natnet;
 
 use std::path::PathBuf;
@@ -164,10 +162,8 @@ impl OpenSource for Mocap {
             }
             Kind::Natnet => {
                 Natnet::check(&args.natnet)?;
-                (
-                    Mocap::Natnet(Box::new(args.natnet), None),
-                    "NatNet client".into(),
-                )
+                let client = Mocap::Natnet(Box::new(args.natnet), None);
+                (client, "NatNet client".into())
             }
         };
         Ok(Opened {
