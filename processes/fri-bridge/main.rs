@@ -148,7 +148,7 @@ impl Bridge {
     /// Publishes robot/state, if there is one to publish.
     fn publish_state(&mut self, state: Option<RobotState>) -> Result<(), Error> {
         let Some(state) = state else { return Ok(()) };
-        self.state_pub.publish(state, true)?;
+        self.state_pub.publish(state)?;
         self.remote.published(&state, monotonic_ns());
         Ok(())
     }

@@ -212,7 +212,7 @@ impl Fri {
         };
         trace.header.stamp_ns = trace.send_ns;
         trace.header.origin_ns = trace.send_ns;
-        Ok(self.traces.publish(trace, false)?)
+        Ok(self.traces.publish_quiet(trace)?)
     }
 
     /// Opens the next cycle: its measurement goes out, the clock moves on.

@@ -417,7 +417,7 @@ pub fn ping_pong(
         while monotonic_ns() < end && !shutdown::requested() {
             if teleimp_runtime::wait_any_readable(&fd, Duration::from_millis(100))? {
                 if let Some(s) = rx.latest()? {
-                    tx.publish(s, true)?;
+                    tx.publish(s)?;
                 }
             }
         }
@@ -431,7 +431,7 @@ pub fn ping_pong(
         let mut s = JointTarget::default();
         let t0 = monotonic_ns();
         s.header.origin_ns = t0;
-        tx.publish(s, true)?;
+        tx.publish(s)?;
         let deadline = t0 + 900_000;
         loop {
             let now = monotonic_ns();

@@ -207,7 +207,7 @@ pub fn run(args: LinkArgs, prefix: &str) -> Result<(), Error> {
             }
             m.header.stamp_ns = monotonic_ns();
             m.header.origin_ns = m.header.stamp_ns;
-            clock_out.publish(m, true)?;
+            clock_out.publish(m)?;
             c.clock_sent += 1;
         }
         link.propagate()
@@ -246,7 +246,7 @@ pub fn run(args: LinkArgs, prefix: &str) -> Result<(), Error> {
                 };
                 a.header.stamp_ns = now;
                 a.header.origin_ns = estimate.map_or(0, |e| e.to_here(h.origin_ns));
-                if let Err(e) = arrivals.publish(a, true) {
+                if let Err(e) = arrivals.publish(a) {
                     failed = Some(e);
                 }
             })? as u64;

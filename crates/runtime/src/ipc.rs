@@ -415,15 +415,22 @@ impl<T: Sample> Publisher<T> {
     /// Sends `value` with the next sequence number and notifies the listeners; looks for
     /// new subscribers now and then (see [`Publisher::maintain`]).
     pub fn send(&self, value: T) -> Result<(), IceoryxError> {
-        self.publish(value, true)?;
+        self.publish(value)?;
         self.maintain()
     }
 
-    /// Sends `value` with the next sequence number, notifying the listeners if `notify`,
-    /// and nothing else: no connection maintenance, for a loop's time-critical part, which
-    /// calls [`Publisher::maintain`] when its cycle has time. Without `notify` nobody is
-    /// woken: for streams that readers poll (traces).
-    pub fn publish(&self, mut value: T, notify: bool) -> Result<(), IceoryxError> {
+    /// Sends `value` with the next sequence number and notifies the listeners, and nothing
+    /// else: no connection maintenance, for a loop's time-critical part, which calls
+    /// [`Publisher::maintain`] when its cycle has time (a node's `after`).
+    pub fn publish(&self, value: T) -> Result<(), IceoryxError> {
+        self.publish_quiet(value)?;
+        self.notify()
+    }
+
+    /// As [`Publisher::publish`] without notifying: nobody is woken, for streams that
+    /// readers poll (traces) and for a frame of samples followed by one
+    /// [`Publisher::notify`].
+    pub fn publish_quiet(&self, mut value: T) -> Result<(), IceoryxError> {
         value.header_mut().seq = self.seq.get();
         let sample = self.publisher.loan_uninit().map_err(lazy_err(|| {
             format!("cannot loan a sample on '{}'", self.name)
@@ -433,16 +440,11 @@ impl<T: Sample> Publisher<T> {
             .send()
             .map_err(lazy_err(|| format!("cannot send on '{}'", self.name)))?;
         self.seq.set(self.seq.get() + 1);
-        if notify {
-            self.notifier
-                .notify()
-                .map_err(lazy_err(|| format!("cannot notify on '{}'", self.name)))?;
-        }
         Ok(())
     }
 
     /// Wakes the listeners once, e.g. after a frame of samples sent with
-    /// [`Publisher::publish`] without notifying.
+    /// [`Publisher::publish_quiet`].
     pub fn notify(&self) -> Result<(), IceoryxError> {
         self.notifier
             .notify()

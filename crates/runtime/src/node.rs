@@ -92,7 +92,7 @@ struct Cli<A: Args> {
 
 /// The `main` of node `N`, with `about` as the first line of its `--help`.
 pub fn run<N: Node>(about: &'static str) -> std::process::ExitCode {
-    crate::run_main(N::NAME, || {
+    run_main(N::NAME, || {
         let matches = Cli::<N::Args>::command()
             .name(N::NAME)
             .about(about)
@@ -127,4 +127,19 @@ fn drive<N: Node>(
     heartbeat.send_now(process_state::STOPPING, node.ticks(), node.counters())?;
     println!("{}: {}", ctx.name, node.summary());
     Ok(())
+}
+
+/// Runs a process's `main` body and turns an error into one line on stderr
+/// ("NAME: reason") and exit status 1, instead of Rust's Debug dump.
+pub fn run_main(
+    name: &str,
+    body: impl FnOnce() -> Result<(), Box<dyn std::error::Error>>,
+) -> std::process::ExitCode {
+    match body() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

@@ -267,7 +267,7 @@ impl<S: OpenSource> Acquisition<S> {
             let h = value.header_mut();
             h.origin_ns = origin;
             h.stamp_ns = if S::STAMP_AT_ORIGIN { origin } else { at };
-            self.publisher.publish(value, false)?;
+            self.publisher.publish_quiet(value)?;
             self.counters.samples += 1;
         }
         Ok(self.publisher.notify()?)
@@ -339,7 +339,7 @@ impl<S: OpenSource> Node for Acquisition<S> {
                     let h = value.header_mut();
                     h.origin_ns = origin;
                     h.stamp_ns = if S::STAMP_AT_ORIGIN { origin } else { at };
-                    self.publisher.publish(value, false)?;
+                    self.publisher.publish_quiet(value)?;
                     published += 1;
                     c.samples += 1;
                 }

@@ -205,7 +205,7 @@ impl<I: Inputs> Node for SolverNode<I> {
         };
         t.header.stamp_ns = now;
         t.header.origin_ns = s.header.origin_ns;
-        self.targets.publish(t, true)?;
+        self.targets.publish(t)?;
         Ok(())
     }
 
