@@ -759,7 +759,7 @@ heartbeat_counters! {
         /// Times sensors/emg started over (a restarted or looping source).
         source_restarts,
         /// Estimates held back at the start of a window until the previous instance's last
-        /// one was out on estimator/stiffness (teleimp_runtime::handover::Gate).
+        /// one was out on estimator/stiffness (teleimp_handover::Gate).
         held_back,
         /// Hold-backs ended because the previous instance did not come in time.
         hold_timeouts,

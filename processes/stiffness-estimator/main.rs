@@ -7,7 +7,7 @@
 //! simulated operator's true parameters for `--operator-seed` (emg-acquisition's seed). It
 //! prints which. A new instance warms its filters from the EMG service's one-second history.
 //!
-//! Hot-swap (teleimp_runtime::handover): the estimate that ends on EMG sample n (n odd) has
+//! Hot-swap (teleimp_handover): the estimate that ends on EMG sample n (n odd) has
 //! seq n / 2 in every instance. An instance publishes on estimator/stiffness the seqs of its
 //! window (all, or none with --standby), the others on estimator/standby, where the
 //! supervisor compares a candidate with the running instance. The supervisor moves the
@@ -20,7 +20,7 @@ use std::time::Duration;
 use ipc_types::services::{EMG, ESTIMATOR_CONTROL, STIFFNESS, STIFFNESS_STANDBY};
 use ipc_types::{monotonic_ns, EmgSample, EstimatorCommand, EstimatorCounters, StiffnessEstimate};
 use teleimp_emg::{Estimator, EstimatorModel};
-use teleimp_runtime::handover::Bookkeeping;
+use teleimp_handover::Bookkeeping;
 use teleimp_runtime::node::{self, Error, Node};
 use teleimp_runtime::{Context, Polled, ProcessArgs, Publisher, Subscriber};
 

@@ -14,8 +14,6 @@
 //! - [`realtime`]: optional SCHED_FIFO / affinity / mlockall, applied when permitted;
 //! - [`ProcessArgs`]: the command-line flags every process shares;
 //! - [`clock::SampleClock`]: the absolute-time sample clock of the acquisition processes;
-//! - [`handover`]: the hot-swap handover of a stream between two instances: the windows,
-//!   the order on the main service, an estimator instance's bookkeeping.
 //! - [`log_limit`]: at most a few log lines of one kind per second.
 //! - [`peer_clock`]: another host's clock offset from timestamped exchanges (`teleimp link`).
 //!
@@ -26,7 +24,6 @@ mod args;
 pub mod clock;
 /// Configuration loading and validation (the `teleimp-config` crate).
 pub use teleimp_config as config;
-pub mod handover;
 mod heartbeat;
 mod ipc;
 pub mod log_limit;

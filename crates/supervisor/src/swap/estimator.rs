@@ -1,11 +1,11 @@
 //! The stiffness estimator as a [`HotSwapStream`]: K_h estimates on estimator/stiffness
 //! (standby: estimator/standby), numbered by the EMG sample they end on
-//! ([`teleimp_runtime::handover::estimate_seq`]), compared by the relative Frobenius
+//! ([`teleimp_handover::estimate_seq`]), compared by the relative Frobenius
 //! difference of K_h, windows sent as [`EstimatorCommand`]s on estimator/control.
 
 use ipc_types::services::{ESTIMATOR_CONTROL, STIFFNESS, STIFFNESS_STANDBY};
 use ipc_types::{EstimatorCommand, StiffnessEstimate};
-use teleimp_runtime::handover::Window;
+use teleimp_handover::Window;
 use teleimp_runtime::{Context, Publisher};
 
 use super::stream::{HotSwapStream, SwapSample, Taps};

@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::{ipc, WaitSet};
 use ipc_types::control::{text, ControlRequest};
 use ipc_types::{process_state, Sample};
-use teleimp_runtime::handover::Window;
+use teleimp_handover::Window;
 use teleimp_runtime::Context;
 
 use crate::child::describe;
@@ -48,7 +48,7 @@ const KEEP: u64 = 2000;
 const HANDOVER_TIMEOUT: Duration = Duration::from_secs(2);
 /// How long the old instance's last sample (the boundary's) is waited for on the main stream
 /// before the old instance is stopped anyway. The candidate holds its first samples back
-/// until that one is out, for at most 100 ms (teleimp_runtime::handover::HOLD_MAX).
+/// until that one is out, for at most 100 ms (teleimp_handover::HOLD_MAX).
 const LAST_OLD_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// The hot-swappable processes of the graph, each with its stream, opened once.

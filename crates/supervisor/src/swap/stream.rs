@@ -2,7 +2,7 @@
 //! ([`super`]) is the same for every such process; the stream, its samples and how two
 //! samples compare are the process's own.
 
-use teleimp_runtime::handover::Window;
+use teleimp_handover::Window;
 use teleimp_runtime::{Context, Subscriber};
 
 use crate::error::Error;

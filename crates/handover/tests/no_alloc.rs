@@ -2,7 +2,7 @@
 //! (the new instance's hold-back queue is allocated once, at the start) or not.
 
 use ipc_types::{EstimatorCommand, StiffnessEstimate};
-use teleimp_runtime::handover::{Bookkeeping, Route, Window, HOLD_MAX};
+use teleimp_handover::{Bookkeeping, Route, Window, HOLD_MAX};
 use teleimp_testing::{allocations_in, Counting};
 
 #[global_allocator]

@@ -9,6 +9,9 @@
 //! cannot publish its end after the new one's start. [`Bookkeeping`] is an estimator
 //! instance's side of it all: which input it takes, where and when each estimate goes, what
 //! its heartbeat counts and says.
+//!
+//! Not for the processes' I/O: the estimator and the supervisor (`teleimp swap`) publish
+//! and send what this decides.
 
 use std::time::Duration;
 
