@@ -361,7 +361,76 @@ pub struct JointCommand {
     /// with q_c alone, 0 without it (cms-cds-solver fits k_cms to the self-motion the
     /// robot executes).
     pub q_c_share: f64,
+    /// What this answer used besides its measurement (robot/fri_received of the same
+    /// origin).
+    pub inputs: CommandInputs,
 }
+}
+
+described! {
+/// What one answer of fri-bridge used besides its measurement, each sample by its stamp_ns
+/// (0: none): the targets it took, and what it read after the answer before (the F/T
+/// sample, the estimate, a request of the supervisor), so that a recording re-runs the
+/// bridge's answers (`teleimp rerun`).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::CommandInputs")]
+pub struct CommandInputs {
+    pub min_effort_stamp_ns: u64,
+    pub cms_cds_stamp_ns: u64,
+    pub ft_stamp_ns: u64,
+    /// 1 if an F/T process published (else the robot's force is used).
+    pub ft_publishing: u64,
+    pub estimate_stamp_ns: u64,
+    /// The bridge/control request read (`teleimp engage` / `disengage`).
+    pub request_stamp_ns: u64,
+    /// Which solvers published: bit 0 min-effort, bit 1 CMS-CDS.
+    pub running: u64,
+}
+}
+
+/// Words of [`FriReceived::datagram`]: an FRI v1 measurement (916 bytes) fits.
+pub const FRI_DATAGRAM_WORDS: usize = 115;
+
+described! {
+/// An FRI measurement fri-bridge answered, in its wire format (re-encoded from what was
+/// decoded, which is exact), published after the answer is sent: with robot/command's
+/// inputs, a recording re-runs every answer (`teleimp rerun`).
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleimp::FriReceived")]
+pub struct FriReceived {
+    /// stamp_ns = origin_ns = the read (robot/state's and robot/command's origin).
+    pub header: Header,
+    /// The datagram's arrival in the kernel, CLOCK_MONOTONIC ns.
+    pub kernel_ns: u64,
+    /// Bytes of the datagram in `datagram` (little-endian, the rest 0).
+    pub len: u64,
+    pub datagram: [u64; FRI_DATAGRAM_WORDS],
+}
+}
+
+impl Default for FriReceived {
+    fn default() -> Self {
+        Zeroable::zeroed()
+    }
+}
+
+impl FriReceived {
+    /// The datagram's bytes (at most its buffer).
+    pub fn bytes(&self) -> &[u8] {
+        let all: &[u8] = bytemuck::cast_slice(&self.datagram);
+        &all[..(self.len as usize).min(all.len())]
+    }
+
+    /// Stores `bytes` (cut at the buffer's size).
+    pub fn set_bytes(&mut self, bytes: &[u8]) {
+        let all: &mut [u8] = bytemuck::cast_slice_mut(&mut self.datagram);
+        let n = bytes.len().min(all.len());
+        all[..n].copy_from_slice(&bytes[..n]);
+        all[n..].fill(0);
+        self.len = n as u64;
+    }
 }
 
 /// Bits of [`JointCommand::safety`] and [`LoopTrace::flags`].
@@ -972,6 +1041,7 @@ samples!(
     JointTarget,
     SolverIdle,
     JointCommand,
+    FriReceived,
     LoopTrace,
     RobotTrace,
     Heartbeat,

@@ -63,6 +63,8 @@ pub const SOLVER_CMS_CDS: ServiceSpec = spec::<JointTarget>("solver/cms_cds", 10
 pub const SOLVER_MIN_EFFORT_IDLE: ServiceSpec =
     spec::<SolverIdle>("solver/min_effort/idle", 1000, 1, 4);
 pub const SOLVER_CMS_CDS_IDLE: ServiceSpec = spec::<SolverIdle>("solver/cms_cds/idle", 1000, 1, 4);
+/// The FRI measurements fri-bridge answered, as received.
+pub const FRI_RECEIVED: ServiceSpec = spec::<FriReceived>("robot/fri_received", 1000, 1, 4);
 pub const ROBOT_COMMAND: ServiceSpec = spec::<JointCommand>("robot/command", 1000, 1, 4);
 pub const TRACE_LOOP: ServiceSpec = spec::<LoopTrace>("trace/loop", 1000, 1, 4);
 /// robot-sim's view of every FRI cycle (published without a wake-up: readers poll).
@@ -111,7 +113,7 @@ pub const CONTROL: ControlSpec = ControlSpec {
 };
 
 /// All services, for tools that walk the whole graph (status, record).
-pub const ALL: [ServiceSpec; 15] = [
+pub const ALL: [ServiceSpec; 16] = [
     EMG,
     FT,
     MOCAP,
@@ -127,6 +129,7 @@ pub const ALL: [ServiceSpec; 15] = [
     LINK_ARRIVALS,
     SOLVER_MIN_EFFORT_IDLE,
     SOLVER_CMS_CDS_IDLE,
+    FRI_RECEIVED,
 ];
 
 /// Environment variable that carries the graph prefix to every process.

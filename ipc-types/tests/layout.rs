@@ -57,9 +57,16 @@ fn solver_and_command() {
     assert_layout!(SolverIdle, 112, {
         header: 0, woken_ns: 24, outcome: 32, inputs: 40,
     });
-    assert_layout!(JointCommand, 296, {
+    assert_layout!(JointCommand, 352, {
         header: 0, fri_seq: 24, flags: 32, mode: 40, q: 48, stiffness: 104, damping: 160,
-        add_torque: 216, xi: 272, safety: 280, q_c_share: 288,
+        add_torque: 216, xi: 272, safety: 280, q_c_share: 288, inputs: 296,
+    });
+    assert_layout!(CommandInputs, 56, {
+        min_effort_stamp_ns: 0, cms_cds_stamp_ns: 8, ft_stamp_ns: 16, ft_publishing: 24,
+        estimate_stamp_ns: 32, request_stamp_ns: 40, running: 48,
+    });
+    assert_layout!(FriReceived, 960, {
+        header: 0, kernel_ns: 24, len: 32, datagram: 40,
     });
 }
 
@@ -115,6 +122,7 @@ fn type_names_are_explicit_and_crate_independent() {
             JointTarget::type_name(),
             SolverIdle::type_name(),
             JointCommand::type_name(),
+            FriReceived::type_name(),
             LoopTrace::type_name(),
             RobotTrace::type_name(),
             Heartbeat::type_name(),
@@ -133,7 +141,7 @@ fn type_names_are_explicit_and_crate_independent() {
 #[test]
 fn descriptions_tile_every_sample_type() {
     use ipc_types::schema::{check_tiling, Described, FieldType, Scalar};
-    assert_eq!(SAMPLE_TYPES.len(), 15);
+    assert_eq!(SAMPLE_TYPES.len(), 16);
     for desc in SAMPLE_TYPES {
         check_tiling(desc, 0).unwrap();
         assert_eq!(desc.fields[0].name, "header", "{}", desc.name);

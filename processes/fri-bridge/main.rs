@@ -10,12 +10,12 @@
 
 use std::time::Duration;
 
-use ipc_types::services::{BRIDGE_CONTROL, FT, ROBOT_COMMAND, ROBOT_STATE};
+use ipc_types::services::{BRIDGE_CONTROL, FRI_RECEIVED, FT, ROBOT_COMMAND, ROBOT_STATE};
 use ipc_types::services::{SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, STIFFNESS, TRACE_LOOP};
 use ipc_types::{monotonic_ns, FriBridgeCounters, JointTarget, RobotState};
-use ipc_types::{BridgeCommand, JointCommand, LoopTrace, StiffnessEstimate, Wrench};
+use ipc_types::{BridgeCommand, FriReceived, JointCommand, LoopTrace, StiffnessEstimate, Wrench};
 use teleimp_bridge::{Cycle, Overrides};
-use teleimp_fri::Measurement;
+use teleimp_fri::{Measurement, MSR_SIZE};
 use teleimp_runtime::node::{self, Error, Node, MAX_SLEEP};
 use teleimp_runtime::udp::{Endpoint, Received};
 use teleimp_runtime::{Context, Latest, Polled, ProcessArgs, Publisher};
@@ -28,6 +28,8 @@ struct Bridge {
     state_pub: Publisher<RobotState>,
     command_pub: Publisher<JointCommand>,
     trace_pub: Publisher<LoopTrace>,
+    /// Each measurement answered, for a re-run of the answers.
+    received_pub: Publisher<FriReceived>,
     /// (min-effort, CMS-CDS): waited for with `this-tick`, else only read.
     solvers: Latest<JointTarget, 2>,
     ft: Polled<Wrench>,
@@ -74,6 +76,7 @@ impl Node for Bridge {
             state_pub: ctx.publisher(&ROBOT_STATE)?,
             command_pub: ctx.publisher(&ROBOT_COMMAND)?,
             trace_pub: ctx.publisher(&TRACE_LOOP)?,
+            received_pub: ctx.publisher(&FRI_RECEIVED)?,
             solvers,
             // Read as the latest sample: only the robot's measurements wake the bridge.
             ft: ctx.polled(&FT)?,
@@ -118,6 +121,7 @@ impl Node for Bridge {
         self.command_pub.send(command)?;
         self.publish_state(self.remote.state_after(&msr, &answer, s.recv_ns))?;
         self.trace_pub.send(trace)?;
+        self.publish_received(&msr, &got)?;
         // F/T at 200 Hz, K_h at 1 kHz: one cycle later changes nothing.
         let ft = (self.ft.latest()?, self.ft.publisher_count() > 0);
         (self.remote).next(ft, self.estimates.latest()?, self.solvers.publishing());
@@ -145,6 +149,16 @@ impl Node for Bridge {
 }
 
 impl Bridge {
+    /// Publishes the measurement as received (its wire bytes), stamped with its read.
+    fn publish_received(&mut self, msr: &Measurement, got: &Received) -> Result<(), Error> {
+        let (mut bytes, mut r) = ([0u8; MSR_SIZE], FriReceived::default());
+        msr.encode(&mut bytes);
+        r.set_bytes(&bytes);
+        (r.header.stamp_ns, r.header.origin_ns, r.kernel_ns) =
+            (got.read_ns, got.read_ns, got.kernel_ns);
+        Ok(self.received_pub.publish_quiet(r)?)
+    }
+
     /// Publishes robot/state, if there is one to publish.
     fn publish_state(&mut self, state: Option<RobotState>) -> Result<(), Error> {
         let Some(state) = state else { return Ok(()) };

@@ -1,6 +1,6 @@
 //! `teleimp rerun` of a live session: the full graph recorded from its start, with one
 //! `teleimp swap stiffness-estimator` inside, re-run in process from the recording: every
-//! target of both solvers identical to the bit.
+//! target of both solvers and every answer of fri-bridge identical to the bit.
 
 use crate::common;
 
@@ -66,4 +66,8 @@ fn a_recorded_session_with_a_hot_swap_reruns_bit_for_bit() {
     for s in v["solvers"].as_array().unwrap() {
         assert!(s["compared"].as_u64().unwrap() >= 19_000, "{s}");
     }
+    // Every answer of fri-bridge from its first, the robot's command mode and before.
+    let commands = v["commands_compared"].as_u64().unwrap();
+    assert_eq!(v["commands_identical"].as_u64().unwrap(), commands);
+    assert!(commands >= 19_000, "{commands} commands compared");
 }

@@ -6,8 +6,10 @@
 
 use std::path::{Path, PathBuf};
 
+use ipc_types::services::{BRIDGE_CONTROL, FRI_RECEIVED, FT, TRACE_LOOP};
 use ipc_types::services::{MOCAP, ROBOT_COMMAND, ROBOT_STATE, SOLVER_MIN_EFFORT_IDLE, STIFFNESS};
 use ipc_types::services::{SOLVER_CMS_CDS, SOLVER_CMS_CDS_IDLE, SOLVER_MIN_EFFORT};
+use ipc_types::{command_flags, LoopTrace};
 use serde::de::DeserializeOwned;
 use teleimp_config::Validate;
 use teleimp_control::solver_config::{CmsCdsConfig, MinEffortConfig};
@@ -29,6 +31,9 @@ pub struct RerunArgs {
 pub fn run(args: RerunArgs) -> Result<(), Error> {
     let (mut inputs, mut min_effort, mut cms_cds) =
         (Inputs::default(), Recorded::default(), Recorded::default());
+    let mut bridge = teleimp_rerun::bridge::Recorded::default();
+    // Whether the bridge answered with the targets of the previous tick (trace/loop says).
+    let mut previous_tick = None;
     let mut n = 0u64;
     for m in Reader::open(&args.file)? {
         let m = m?;
@@ -49,6 +54,15 @@ pub fn run(args: RerunArgs) -> Result<(), Error> {
             cms_cds.targets.push(m.decode()?);
         } else if decode(&SOLVER_CMS_CDS_IDLE) {
             cms_cds.idle.push(m.decode()?);
+        } else if decode(&FRI_RECEIVED) {
+            bridge.received.push(m.decode()?);
+        } else if decode(&FT) {
+            bridge.ft.push(m.decode()?);
+        } else if decode(&BRIDGE_CONTROL) {
+            bridge.requests.push(m.decode()?);
+        } else if decode(&TRACE_LOOP) && previous_tick.is_none() {
+            let t: LoopTrace = m.decode()?;
+            previous_tick = Some(t.flags & command_flags::TARGETS_OF_PREVIOUS_TICK != 0);
         }
         n += 1;
         if !args.json && n.is_multiple_of(100_000) {
@@ -72,29 +86,46 @@ pub fn run(args: RerunArgs) -> Result<(), Error> {
         teleimp_rerun::min_effort(SOLVER_MIN_EFFORT.name, &me_cfg, &inputs, &min_effort)?,
         teleimp_rerun::cms_cds(SOLVER_CMS_CDS.name, &cms_cfg, &inputs, &cms_cds)?,
     ];
+    let remote = bridge_remote(
+        &configs,
+        &graph_text(&args.file)?,
+        previous_tick,
+        &args.file,
+    )?;
+    (bridge.commands, bridge.estimates) = (inputs.commands, inputs.estimates);
+    bridge.targets = [min_effort.targets, cms_cds.targets];
+    let commands = teleimp_rerun::bridge::bridge(ROBOT_COMMAND.name, remote, &bridge);
     let compared: u64 = reports.iter().map(|r| r.compared).sum();
     let identical: u64 = reports.iter().map(|r| r.identical).sum();
-    let first = reports.iter().find_map(|r| r.first_divergence.clone());
+    let first = (reports.iter().chain([&commands])).find_map(|r| r.first_divergence.clone());
     if args.json {
         let out = serde_json::json!({
             "file": args.file.display().to_string(),
             "targets_compared": compared,
             "targets_identical": identical,
+            "commands_compared": commands.compared,
+            "commands_identical": commands.identical,
             "first_divergence": first,
             "solvers": reports,
+            "bridge": commands,
         });
         println!("{out}");
     } else {
         print(&args.file, &reports);
+        print_bridge(&commands);
     }
-    if first.is_some() || compared == 0 {
+    if first.is_some() || compared == 0 || commands.compared == 0 {
         return Err(match first {
             Some(d) => format!(
                 "the re-run differs from the recording: {} seq {} field {} (recorded {}, re-run {})",
                 d.service, d.seq, d.field, d.recorded, d.rerun
             ),
-            None => "no target to compare: the recording holds no engagement of the solvers (start \
-                     the recorder before `teleimp engage`, or before the graph)"
+            None if compared == 0 => "no target to compare: the recording holds no engagement of \
+                                      the solvers (start the recorder before `teleimp engage`, or \
+                                      before the graph)"
+                .to_string(),
+            None => "no command to compare: the recording does not hold fri-bridge's first \
+                     answer (start the recorder before the graph)"
                 .to_string(),
         }
         .into());
@@ -117,6 +148,92 @@ fn parse<T: DeserializeOwned + Default + Validate>(
     let cfg: T = teleimp_config::parse(&text, &origin)?;
     cfg.validate().map_err(|e| e.at(&origin))?;
     Ok(cfg)
+}
+
+/// The graph file stored in the recording's metadata (`teleimp/graph` text), if any.
+fn graph_text(file: &Path) -> Result<Option<String>, Error> {
+    Ok(teleimp_recording::metadata(file)?
+        .into_iter()
+        .find(|(name, _)| name == "teleimp/graph")
+        .and_then(|(_, m)| m.get("text").cloned()))
+}
+
+/// fri-bridge as the recorded graph ran it: its configuration (the recorded --config file,
+/// else the built-in defaults) with the graph's flags applied (addresses do not change an
+/// answer: `${...}` placeholders stand for any port), and the targets trace/loop reports.
+fn bridge_remote(
+    configs: &std::collections::BTreeMap<String, String>,
+    graph: &Option<String>,
+    previous_tick: Option<bool>,
+    file: &Path,
+) -> Result<teleimp_bridge::Remote, Error> {
+    #[derive(clap::Parser)]
+    struct Flags {
+        #[command(flatten)]
+        o: teleimp_bridge::Overrides,
+    }
+    let mut args = vec!["fri-bridge".to_string()];
+    if let Some(text) = graph {
+        let origin = PathBuf::from(format!("{} metadata teleimp/graph", file.display()));
+        let g: teleimp_supervisor::graph::GraphFile = teleimp_config::parse(text, &origin)?;
+        if let Some(p) = g.process.iter().find(|p| p.name == "fri-bridge") {
+            args.extend(p.args.iter().map(|a| placeholders_to_ports(a)));
+        }
+    }
+    let mut flags = <Flags as clap::Parser>::try_parse_from(&args)
+        .map_err(|e| format!("fri-bridge's recorded flags {args:?}: {e}"))?
+        .o;
+    flags.allow_remote = true;
+    if let Some(previous) = previous_tick {
+        flags.targets = Some(if previous {
+            teleimp_bridge::Targets::PreviousTick
+        } else {
+            teleimp_bridge::Targets::ThisTick
+        });
+    }
+    let key = configs
+        .keys()
+        .find(|k| k.starts_with("fri-bridge --config "));
+    let cfg: teleimp_bridge::Config = parse(key.map(|k| (k.clone(), configs[k].clone())), file)?;
+    Ok(flags.apply(cfg)?)
+}
+
+/// `${...}` placeholders of a graph's args replaced by a port (1).
+fn placeholders_to_ports(arg: &str) -> String {
+    let mut out = String::new();
+    let mut rest = arg;
+    while let Some(i) = rest.find("${") {
+        out.push_str(&rest[..i]);
+        match rest[i..].find('}') {
+            Some(j) => {
+                out.push('1');
+                rest = &rest[i + j + 1..];
+            }
+            None => {
+                out.push_str(&rest[i..]);
+                rest = "";
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+fn print_bridge(r: &Report) {
+    let verdict = match &r.first_divergence {
+        None if r.compared == 0 => {
+            "not compared: the recording does not hold the bridge's first answer".to_string()
+        }
+        None => "identical to the bit".to_string(),
+        Some(d) => format!(
+            "first divergence: seq {} {} (recorded {}, re-run {})",
+            d.seq, d.field, d.recorded, d.rerun
+        ),
+    };
+    println!(
+        "  {:<18} {} of {} commands identical: {verdict}",
+        r.service, r.identical, r.compared
+    );
 }
 
 fn print(file: &Path, reports: &[Report]) {

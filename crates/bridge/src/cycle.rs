@@ -13,7 +13,8 @@
 //! reads the clock and sends.
 
 use ipc_types::control::{bridge_command, BridgeCommand};
-use ipc_types::{FriBridgeCounters, JointCommand, JointTarget, LoopTrace, RobotState};
+use ipc_types::RobotState;
+use ipc_types::{CommandInputs, FriBridgeCounters, JointCommand, JointTarget, LoopTrace};
 use ipc_types::{StiffnessEstimate, Wrench};
 use teleimp_fri::{Measurement, Quality, State, CMD_SIZE};
 
@@ -107,6 +108,8 @@ pub struct Cycle {
     /// The [`crate::MISSED`] flags of the targets in `inputs`.
     missed: u64,
     running: [bool; 2],
+    /// Which samples the next answer uses (robot/command carries it).
+    used: CommandInputs,
 }
 
 impl Cycle {
@@ -121,6 +124,7 @@ impl Cycle {
             inputs: Inputs::default(),
             missed: 0,
             running: [false; 2],
+            used: CommandInputs::default(),
         }
     }
 
@@ -198,6 +202,9 @@ impl Cycle {
         counters: &mut FriBridgeCounters,
     ) -> (Answer, [u8; CMD_SIZE]) {
         (self.inputs.targets, self.missed) = (wait.targets(), wait.missed());
+        let stamp = |t: Option<JointTarget>| t.map_or(0, |t| t.header.stamp_ns);
+        self.used.min_effort_stamp_ns = stamp(self.inputs.targets[0]);
+        self.used.cms_cds_stamp_ns = stamp(self.inputs.targets[1]);
         counters.deadline_misses += (self.missed != 0) as u64;
         let answer = self.remote.tick(msr, &self.inputs);
         counters.safety_interventions += answer.intervened() as u64;
@@ -230,6 +237,7 @@ impl Cycle {
         }
         let mut command = self.remote.published(answer);
         (command.header.stamp_ns, command.header.origin_ns) = (s.sent_ns, s.recv_ns);
+        command.inputs = self.used;
         let (seq, used) = (answer.command.header.refl_seq, &self.inputs.targets);
         let flags = self.missed | answer.safety | self.remote.config().targets.flag();
         (command, loop_trace(seq, s, used, flags, totals))
@@ -246,6 +254,7 @@ impl Cycle {
         let ramp = (request.ramp_s > 0.0).then_some(request.ramp_s);
         self.remote.request_engagement(engage, ramp);
         counters.engage_requests += 1;
+        self.used.request_stamp_ns = request.header.stamp_ns;
     }
 
     /// What the next answer reads besides its targets, read after this one: the newest
@@ -264,6 +273,13 @@ impl Cycle {
             ..Inputs::default()
         };
         (self.missed, self.running) = (0, running);
+        self.used = CommandInputs {
+            ft_stamp_ns: ft.0.map_or(0, |w| w.header.stamp_ns),
+            ft_publishing: ft.1 as u64,
+            estimate_stamp_ns: estimate.map_or(0, |e| e.header.stamp_ns),
+            running: running[0] as u64 | (running[1] as u64) << 1,
+            ..CommandInputs::default()
+        };
     }
 
     /// The Cartesian baseline's set-point for the next answer, after [`Cycle::next`]:

@@ -796,7 +796,13 @@ impl Overrides {
     /// The remote of the configuration (or the defaults) with the flags applied, validated
     /// with them.
     pub fn remote(&self) -> Result<Remote, teleimp_config::ConfigError> {
-        let mut cfg: Config = teleimp_config::load_validated(self.config.as_deref(), "fri-bridge")?;
+        let cfg: Config = teleimp_config::load_validated(self.config.as_deref(), "fri-bridge")?;
+        self.apply(cfg)
+    }
+
+    /// The remote of `cfg` (a validated configuration, e.g. one stored in a recording) with
+    /// the flags applied, validated with them.
+    pub fn apply(&self, mut cfg: Config) -> Result<Remote, teleimp_config::ConfigError> {
         cfg.bind = self.bind.unwrap_or(cfg.bind);
         cfg.robot = self.robot.unwrap_or(cfg.robot);
         cfg.control_mode = self.control_mode.unwrap_or(cfg.control_mode);

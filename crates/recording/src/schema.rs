@@ -203,7 +203,8 @@ mod tests {
                 desc.name
             );
             // One line per field of the type and of each nested type (the header, and
-            // JointTarget's and SolverIdle's InputsUsed), plus a separator and MSG line each.
+            // the inputs of JointTarget, SolverIdle and JointCommand), plus a separator and
+            // MSG line each.
             let nested: Vec<&StructDesc> = (desc.fields.iter())
                 .filter_map(|f| match f.ty {
                     FieldType::Struct(inner) => Some(inner),
@@ -290,8 +291,8 @@ mod tests {
             .iter()
             .filter(|(p, _)| p.starts_with("msg/"))
             .collect();
-        // The sample types, the header and InputsUsed.
-        assert_eq!(msgs.len(), SAMPLE_TYPES.len() + 2);
+        // The sample types, the header, InputsUsed and CommandInputs.
+        assert_eq!(msgs.len(), SAMPLE_TYPES.len() + 3);
         let cmake = &files.iter().find(|(p, _)| p == "CMakeLists.txt").unwrap().1;
         for (path, text) in &msgs {
             assert!(cmake.contains(&format!("\"{path}\"")), "{path}");

@@ -10,7 +10,13 @@
 //! target); the targets before it are counted, not compared. The K_h hold and the q_c share
 //! carry across: they are fed from the recording's first state on.
 //!
-//! Not for reading files (the CLI reads the MCAP) nor for the bridge's cycle.
+//! [`bridge`] does the same for fri-bridge's answers: each recorded measurement through
+//! fri-bridge's own cycle with the inputs robot/command says it used, every command
+//! compared to the bit.
+//!
+//! Not for reading files (the CLI reads the MCAP).
+
+pub mod bridge;
 
 use std::collections::HashMap;
 
@@ -72,9 +78,23 @@ pub struct Report {
     /// Targets compared, and how many were identical to the bit.
     pub compared: u64,
     pub identical: u64,
-    /// Targets before the first engagement in the recording (not compared).
+    /// Targets before the first engagement in the recording (not compared); for the
+    /// bridge, every command if the recording lacks its first answer.
     pub before_engagement: u64,
     pub first_divergence: Option<Divergence>,
+}
+
+impl Report {
+    /// Nothing compared yet.
+    pub fn new(service: &str) -> Self {
+        Self {
+            service: service.to_string(),
+            compared: 0,
+            identical: 0,
+            before_engagement: 0,
+            first_divergence: None,
+        }
+    }
 }
 
 /// Looks recorded samples up by their stamp.
@@ -203,13 +223,7 @@ fn rerun<S: Solver>(
         .chain(rec.idle.iter().map(Handled::Idle))
         .collect();
     handled.sort_by_key(|h| h.woken_ns());
-    let mut report = Report {
-        service: service.to_string(),
-        compared: 0,
-        identical: 0,
-        before_engagement: 0,
-        first_divergence: None,
-    };
+    let mut report = Report::new(service);
     let mut seen_idle = false;
     for h in handled {
         let (now, used) = (h.woken_ns(), *h.inputs());
