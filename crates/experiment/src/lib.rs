@@ -19,3 +19,35 @@ pub mod paper1;
 pub mod paper2;
 pub mod scene;
 pub mod sensitivity;
+
+/// Why an experiment could not run or finish.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// A choice is unusable: the option, and why.
+    Choice { key: String, why: String },
+    /// The simulated robot stopped, refused a command or left command mode.
+    Robot(String),
+    /// A controller or a computation had no solution (a singular Jacobian or matrix).
+    Singular(String),
+    /// The run did not reach what the experiment measures (no handover, no contact).
+    Outcome(String),
+}
+
+impl std::fmt::Display for Error {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Error::Choice { key, why } => write!(f, "{key}: {why}"),
+            Error::Robot(why) | Error::Singular(why) | Error::Outcome(why) => f.write_str(why),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+pub(crate) fn robot(why: impl Into<String>) -> Error {
+    Error::Robot(why.into())
+}
+
+pub(crate) fn singular(why: impl Into<String>) -> Error {
+    Error::Singular(why.into())
+}

@@ -36,6 +36,7 @@ use teleimp_sim::kuka::{Event, KrlDefaults, Kuka};
 use teleimp_sim::{Environment, PegInHole, RobotSim, SimConfig};
 
 use crate::scene::Choices;
+use crate::{robot, singular, Error};
 
 /// What commands the robot: the configuration of fri-bridge and cms-cds-solver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -131,7 +132,7 @@ fn joint_target(t: &Target, origin_ns: u64) -> JointTarget {
 impl LockStep {
     /// The graph at posture `q0` (the robot holds it), commanded by `commanded`, with the
     /// choices' W, payload, gains and switch.
-    pub fn new(c: &Choices, q0: &V7, commanded: Commanded) -> Result<Self, String> {
+    pub fn new(c: &Choices, q0: &V7, commanded: Commanded) -> Result<Self, Error> {
         let model = c.model();
         let sim = RobotSim::new(model.clone(), SimConfig::default(), *q0);
         let thresholds = teleimp_fri::robot::QualityThresholds::default();
@@ -162,9 +163,17 @@ impl LockStep {
             mass: p.mass,
             com: p.com.into(),
         };
-        let remote = Remote::new(cfg).map_err(|e| format!("fri-bridge configuration: {e:?}"))?;
-        let shell = ShellConfig::new(&ReferenceConfig::default(), 0.001)
-            .map_err(|(key, why)| format!("{key}: {why}"))?;
+        let remote = Remote::new(cfg).map_err(|e| Error::Choice {
+            key: format!("fri-bridge {}", e.key),
+            why: e.reason,
+        })?;
+        let shell =
+            ShellConfig::new(&ReferenceConfig::default(), 0.001).map_err(|(key, why)| {
+                Error::Choice {
+                    key: key.into(),
+                    why,
+                }
+            })?;
         let task = if c.relaxed {
             Task::AxisFree
         } else {
@@ -175,7 +184,11 @@ impl LockStep {
             task,
         };
         min_effort.params.w = c.w(&model);
-        let mut cms_cds = CmsCdsSolver::new(&CmsCdsConfig::default())?;
+        let mut cms_cds =
+            CmsCdsSolver::new(&CmsCdsConfig::default()).map_err(|why| Error::Choice {
+                key: "cms-cds-solver".into(),
+                why: why.into(),
+            })?;
         cms_cds.variant = match commanded {
             Commanded::CmsOnly => Variant::CmsOnly,
             _ => Variant::CmsCds,
@@ -205,10 +218,10 @@ impl LockStep {
 
     /// Runs cycles until the solvers run (the KUKA controller's quality ramp-up and the
     /// switch to joint impedance), at most `max` of them.
-    pub fn enter_command_mode(&mut self, max: u64) -> Result<(), String> {
+    pub fn enter_command_mode(&mut self, max: u64) -> Result<(), Error> {
         while self.ticks.is_none() {
             if self.cycles >= max {
-                return Err(format!("not in command mode after {max} cycles"));
+                return Err(robot(format!("not in command mode after {max} cycles")));
             }
             self.tick(None)?;
         }
@@ -227,7 +240,7 @@ impl LockStep {
 
     /// One FRI cycle; `wrist` is a motion-capture frame (row-major 4x4 wrist pose, seen)
     /// arriving during it, for the solvers' reference. None before the solvers run.
-    pub fn tick(&mut self, wrist: Option<(&[f64; 16], bool)>) -> Result<Option<Tick>, String> {
+    pub fn tick(&mut self, wrist: Option<(&[f64; 16], bool)>) -> Result<Option<Tick>, Error> {
         self.cycles += 1;
         let now_ns = self.cycles * 1_000_000;
         let t = self.ticks.map_or(0.0, |k| k as f64 * 0.001);
@@ -235,28 +248,33 @@ impl LockStep {
         self.kuka.begin_cycle(&mut msr, self.cycles as f64 * 0.001);
         let mut bytes = [0u8; MSR_SIZE];
         msr.encode(&mut bytes);
-        let msr = Measurement::decode(&bytes).map_err(|e| format!("measurement: {e:?}"))?;
+        let msr = Measurement::decode(&bytes).map_err(|e| robot(format!("measurement: {e:?}")))?;
 
         // fri-bridge: the answer from the targets of the last state published.
         let (mut wait, mut stamps) = self.bridge.wait(&msr, now_ns, now_ns);
         wait.done(&self.targets);
         let (answer, out) = self.bridge.answer(&msr, &wait, &mut self.bridge_counters);
         match self.kuka.on_datagram(&out) {
-            Event::Stopped(why) => return Err(format!("the robot stopped at t = {t:.3} s: {why}")),
-            Event::Invalid(e) => return Err(format!("the robot refused a command: {e:?}")),
-            Event::Late => return Err("an answer was late".into()),
+            Event::Stopped(why) => {
+                return Err(robot(format!("the robot stopped at t = {t:.3} s: {why}")))
+            }
+            Event::Invalid(e) => return Err(robot(format!("the robot refused a command: {e:?}"))),
+            Event::Late => return Err(robot("an answer was late")),
             _ => {}
         }
         let end = self.kuka.end_cycle();
         if end.dropped_to_monitor || end.fault {
-            return Err(format!("the robot left command mode at t = {t:.3} s"));
+            return Err(robot(format!(
+                "the robot left command mode at t = {t:.3} s"
+            )));
         }
         stamps.sent_ns = now_ns;
         let (command, _) = self
             .bridge
             .sent(&answer, &stamps, true, &mut self.bridge_counters);
-        let state = (self.bridge.state_after(&msr, &answer, now_ns))
-            .ok_or("fri-bridge publishes robot/state before its answer (this-tick)")?;
+        let state = (self.bridge.state_after(&msr, &answer, now_ns)).ok_or_else(|| {
+            robot("fri-bridge publishes robot/state before its answer (this-tick)")
+        })?;
         self.bridge.published(&state, now_ns);
 
         // The solvers, woken by that state, with this cycle's estimate and frame.
@@ -269,7 +287,7 @@ impl LockStep {
             if let Some((pose, seen)) = wrist {
                 feed(pose, seen);
             }
-            Ok::<_, String>(wrist.is_some() as usize)
+            Ok::<_, Error>(wrist.is_some() as usize)
         };
         let estimate = Some((self.k_h, self.k_h_dot));
         let cms_cds = self.cms_cds.solver_mut();
@@ -281,7 +299,7 @@ impl LockStep {
         let origin = state.header.origin_ns;
         let me = match me {
             Outcome::Idle => None,
-            Outcome::Skipped => return Err("min-effort: the task Jacobian is singular".into()),
+            Outcome::Skipped => return Err(singular("min-effort: the task Jacobian is singular")),
             Outcome::Target(t) => Some(t),
         };
         let cms = match cms {

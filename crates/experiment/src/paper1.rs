@@ -19,6 +19,7 @@ use teleimp_robot_model::{
 
 use crate::lockstep::{Commanded, LockStep};
 use crate::scene::{self, inside_limits, Choices, Norm};
+use crate::{robot, singular, Error};
 
 /// One sample of the run's time series (every 10 ms).
 #[derive(Debug, Clone, Serialize)]
@@ -146,13 +147,13 @@ fn pick(e: &CmsOnlyAt, norm: Norm) -> f64 {
 }
 
 /// Posture A of the choices: `swivel_rad` of self-motion from robot-sim's start posture.
-pub fn posture_a(c: &Choices, model: &LwrModel) -> Result<V7, String> {
+pub fn posture_a(c: &Choices, model: &LwrModel) -> Result<V7, Error> {
     let q_a = scene::self_motion(model, &V7::from(scene::Q_START), c.swivel_rad);
     if !inside_limits(model, &q_a) {
-        return Err(format!(
-            "swivel_rad {}: posture A leaves the joint limits",
-            c.swivel_rad
-        ));
+        return Err(Error::Choice {
+            key: "swivel_rad".into(),
+            why: format!("{}: posture A leaves the joint limits", c.swivel_rad),
+        });
     }
     Ok(q_a)
 }
@@ -219,12 +220,17 @@ fn timeline(
     commanded: Commanded,
     redundancy: bool,
     progress: &mut dyn FnMut(f64),
-) -> Result<Timeline, String> {
+) -> Result<Timeline, Error> {
     let mut g = LockStep::new(c, q_a, commanded)?;
     g.min_effort_on = false;
     g.enter_command_mode(2000)?;
-    let k_s = g.cms_state().ok_or("CMS-CDS did not engage at A")?.k_s;
-    let anchor = g.anchor().ok_or("no anchor")?;
+    let k_s = (g
+        .cms_state()
+        .ok_or_else(|| singular("CMS-CDS did not engage at A"))?)
+    .k_s;
+    let anchor = g
+        .anchor()
+        .ok_or_else(|| robot("the solvers took no anchor"))?;
     let moves = press_moves(c, model, q_a);
     let n = (c.seconds * 1000.0).round() as u64;
     let mut out = Timeline {
@@ -250,7 +256,7 @@ fn timeline(
         let frame = (k % 5 == 0).then(|| wrist(c, moves, t));
         let tick = g
             .tick(frame.as_ref().map(|f| (f, true)))?
-            .ok_or("the robot left command mode")?;
+            .ok_or_else(|| robot("the robot left command mode"))?;
         let f = tick.force.norm();
         out.peak = out.peak.max(f);
         if out.contact.is_none() && f > 0.5 {
@@ -316,7 +322,7 @@ fn last_5s_drop(series: &[Point]) -> f64 {
 /// Runs experiment 1 in lock-step: the timeline with redundancy control (min-effort, then
 /// CMS-CDS) and without (the robot left at A, CMS alone); `progress` is called with the
 /// fraction done.
-pub fn run(c: &Choices, mut progress: impl FnMut(f64)) -> Result<Paper1, String> {
+pub fn run(c: &Choices, mut progress: impl FnMut(f64)) -> Result<Paper1, Error> {
     c.check()?;
     let model = c.model();
     let q_a = posture_a(c, &model)?;
@@ -329,7 +335,9 @@ pub fn run(c: &Choices, mut progress: impl FnMut(f64)) -> Result<Paper1, String>
         progress(0.5 + f * 0.5)
     })?;
     if with.switch_start.is_none() || with.switch_done.is_none() {
-        return Err("the switch never reached xi = 1: the press stayed below f_0 + f_c".into());
+        return Err(Error::Outcome(
+            "the switch never reached xi = 1: the press stayed below f_0 + f_c".into(),
+        ));
     }
     let mut d = LwrData::default();
     let mut c_g_of = |q: &V7| {

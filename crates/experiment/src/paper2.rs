@@ -22,6 +22,7 @@ use teleimp_sim::operator::{true_estimator_model, EmgGenerator, Operator};
 
 use crate::lockstep::{Commanded, LockStep};
 use crate::scene::{self, Choices};
+use crate::{robot, singular, Error};
 
 /// The recorded operator run, one entry per 1 ms.
 #[derive(Debug, Clone)]
@@ -121,7 +122,7 @@ pub fn replay(
     commanded: Commanded,
     min_effort: bool,
     progress: &mut dyn FnMut(f64),
-) -> Result<Replay, String> {
+) -> Result<Replay, Error> {
     let mut g = LockStep::new(c, q0, commanded)?;
     g.min_effort_on = min_effort;
     g.min_effort_running = min_effort;
@@ -148,11 +149,13 @@ pub fn replay(
         g.k_h = run.k_h[prev];
         g.k_h_dot = run.k_h_dot[prev];
         let frame = run.wrist[k].as_ref().map(|(m, seen)| (m, *seen));
-        let tick = g.tick(frame)?.ok_or("the robot left command mode")?;
+        let tick = g
+            .tick(frame)?
+            .ok_or_else(|| robot("the robot left command mode"))?;
         let k_real = match commanded {
             Commanded::Cartesian => tick.k_h,
             _ => joint_stiffness_realised(&model, &tick.q, &tick.stiffness)
-                .ok_or("the joint stiffness sent is not positive")?,
+                .ok_or_else(|| singular("the joint stiffness sent is not positive"))?,
         };
         desired.push(run.k_h[k]);
         realised.push(k_real);
@@ -206,19 +209,19 @@ pub fn probe(
     k_h: &Matrix6<f64>,
     commanded: Commanded,
     push: f64,
-) -> Result<Probe, String> {
+) -> Result<Probe, Error> {
     let mut g = LockStep::new(c, q0, commanded)?;
     g.min_effort_on = false;
     g.min_effort_running = false;
     g.k_h = *k_h;
     g.enter_command_mode(2000)?;
     let model = g.model.clone();
-    let settle = |g: &mut LockStep, ms: usize| -> Result<crate::lockstep::Tick, String> {
+    let settle = |g: &mut LockStep, ms: usize| -> Result<crate::lockstep::Tick, Error> {
         let mut last = None;
         for _ in 0..ms {
             last = g.tick(None)?;
         }
-        last.ok_or_else(|| "the robot left command mode".to_string())
+        last.ok_or_else(|| robot("the robot left command mode"))
     };
     let rest = settle(&mut g, 1500)?;
     let x0 = scene::flange(&model, &rest.q).translation.vector;
@@ -235,18 +238,20 @@ pub fn probe(
     }
     let measured = compliance
         .try_inverse()
-        .ok_or("the probe's compliance is singular")?;
+        .ok_or_else(|| singular("the probe's compliance is singular"))?;
     let k_real = match commanded {
         Commanded::Cartesian => rest.k_h,
         _ => joint_stiffness_realised(&model, &rest.q, &rest.stiffness)
-            .ok_or("the joint stiffness sent is not positive")?,
+            .ok_or_else(|| singular("the joint stiffness sent is not positive"))?,
     };
-    let c_real = k_real.try_inverse().ok_or("K_real is singular")?;
+    let c_real = k_real
+        .try_inverse()
+        .ok_or_else(|| singular("K_real is singular"))?;
     let computed = c_real
         .fixed_view::<3, 3>(0, 0)
         .into_owned()
         .try_inverse()
-        .ok_or("the translational compliance is singular")?;
+        .ok_or_else(|| singular("the translational compliance is singular"))?;
     let m3 = |m: &Matrix3<f64>| core::array::from_fn(|r| core::array::from_fn(|c| m[(r, c)]));
     Ok(Probe {
         posture: rest.q.into(),
@@ -292,7 +297,7 @@ pub fn record_for(c: &Choices, q0: &V7) -> OperatorRun {
 }
 
 /// Runs experiment 2 from posture `q0`; `progress` is called with the fraction done.
-pub fn run(c: &Choices, q0: &V7, mut progress: impl FnMut(f64)) -> Result<Paper2, String> {
+pub fn run(c: &Choices, q0: &V7, mut progress: impl FnMut(f64)) -> Result<Paper2, Error> {
     c.check()?;
     let rec = record_for(c, q0);
     progress(0.05);

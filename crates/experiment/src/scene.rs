@@ -120,8 +120,13 @@ impl Default for Choices {
 
 impl Choices {
     /// Why these choices cannot run, naming the option.
-    pub fn check(&self) -> Result<(), String> {
-        let bad = |k: &str, why: &str| Err(format!("{k}: {why}"));
+    pub fn check(&self) -> Result<(), crate::Error> {
+        let bad = |k: &str, why: &str| {
+            Err(crate::Error::Choice {
+                key: k.into(),
+                why: why.into(),
+            })
+        };
         if !(0.0..=10.0).contains(&self.payload_kg) {
             return bad("payload_kg", "must be within 0..=10 kg");
         }
@@ -240,7 +245,7 @@ pub fn flange(model: &LwrModel, q: &V7) -> Isometry3<f64> {
 
 /// The posture with the flange `down` m lower than at [`Q_START`] (same orientation), by
 /// inverse kinematics from Q_START.
-pub fn lowered(model: &LwrModel, down: f64) -> Result<V7, String> {
+pub fn lowered(model: &LwrModel, down: f64) -> Result<V7, crate::Error> {
     let q0 = V7::from(Q_START);
     let x = flange(model, &q0);
     let target = Isometry3::from_parts(
@@ -256,12 +261,15 @@ pub fn lowered(model: &LwrModel, down: f64) -> Result<V7, String> {
             Translation3::from(x.translation.vector - Vector3::z() * down * k as f64 / n as f64),
             x.rotation,
         );
-        q = inverse_kinematics(model, &mut d, &q, model.tip, &x_k, 200)
-            .map_err(|e| format!("no posture {down} m below the start (error {e:.1e})"))?;
+        q = inverse_kinematics(model, &mut d, &q, model.tip, &x_k, 200).map_err(|e| {
+            crate::singular(format!(
+                "no posture {down} m below the start (error {e:.1e})"
+            ))
+        })?;
     }
     let e = pose_error(&target, &flange(model, &q)).norm();
     if e > 1e-8 {
-        return Err(format!("lowered posture off by {e:.1e}"));
+        return Err(crate::singular(format!("lowered posture off by {e:.1e}")));
     }
     Ok(q)
 }

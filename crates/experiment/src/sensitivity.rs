@@ -20,6 +20,7 @@ use teleimp_sim::operator::Rng;
 
 use crate::paper1::cms_only_at;
 use crate::scene::{self, Choices, Norm, Weight};
+use crate::{singular, Error};
 
 /// Runs min-effort from q with the flange held until C_g changes by less than 1e-7 of
 /// itself over 1 s, or `max_s`; the end posture and its C_g.
@@ -228,7 +229,7 @@ pub fn cms_cds_over_k_h(
     n: usize,
     seed: u64,
     progress: &mut dyn FnMut(f64),
-) -> Result<KhSweep, String> {
+) -> Result<KhSweep, Error> {
     let model = c.model();
     let p = CmsCdsParams {
         weights: scene::norm_weights(norm),
@@ -246,7 +247,7 @@ pub fn cms_cds_over_k_h(
     for i in 0..n {
         let k_h = random_k_h(&mut rng);
         let mut st = CmsCdsState::engage(&model, &mut d, q_a, &k_h, &p)
-            .ok_or("J K_s^-1 J^T is singular at A")?;
+            .ok_or_else(|| singular("J K_s^-1 J^T is singular at A"))?;
         let mut q = *q_a;
         for _ in 0..20_000 {
             let s = cms_cds_step(
@@ -265,7 +266,7 @@ pub fn cms_cds_over_k_h(
                 },
                 &p,
             )
-            .ok_or("singular on the way")?;
+            .ok_or_else(|| singular("singular on the way"))?;
             q = s.q;
         }
         let e_c = pick(&crate::paper1::error_at(
@@ -324,7 +325,7 @@ pub fn sei_over_operators(
     n: usize,
     first_seed: u64,
     progress: &mut dyn FnMut(f64),
-) -> Result<SeiSweep, String> {
+) -> Result<SeiSweep, Error> {
     use crate::lockstep::Commanded;
     use crate::paper2::{record_for, replay};
     let mut cases = Vec::with_capacity(n);

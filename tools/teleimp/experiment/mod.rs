@@ -148,14 +148,16 @@ impl ChoiceArgs {
             },
             ..Choices::default()
         };
-        c.check().map_err(|e| {
-            // "key: why" with the key a field of Choices: name the option instead.
-            let (key, why) = e.split_once(": ").unwrap_or((&e, ""));
-            let flag = match key {
-                "swivel_rad" => "swivel".to_string(),
-                k => k.replace('_', "-"),
-            };
-            format!("--{flag}: {why}")
+        c.check().map_err(|e| match e {
+            // The key is a field of Choices: name the option instead.
+            teleimp_experiment::Error::Choice { key, why } => {
+                let flag = match key.as_str() {
+                    "swivel_rad" => "swivel".to_string(),
+                    k => k.replace('_', "-"),
+                };
+                format!("--{flag}: {why}")
+            }
+            other => other.to_string(),
         })?;
         Ok(c)
     }
@@ -168,7 +170,11 @@ pub struct Experiment1 {
     pub weighted: Paper1,
 }
 
-fn experiment_1(c: &Choices, progress: &mut Progress, at: f64) -> Result<Experiment1, String> {
+fn experiment_1(
+    c: &Choices,
+    progress: &mut Progress,
+    at: f64,
+) -> Result<Experiment1, teleimp_experiment::Error> {
     let printed = Choices {
         norm: Norm::Printed,
         ..c.clone()
