@@ -139,30 +139,70 @@ pub const PREFIX_ENV: &str = "TELEIMP_PREFIX";
 /// same service names) can also run on one host, linked by `teleimp link`.
 pub const SITE_ENV: &str = "TELEIMP_SITE";
 
+/// A prefix or site name that cannot be one: `what` ("prefix", "site") and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum NameError {
+    TooLong {
+        what: &'static str,
+        name: String,
+        max_len: usize,
+    },
+    BadChar {
+        what: &'static str,
+        name: String,
+        c: char,
+    },
+}
+
+impl core::fmt::Display for NameError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            NameError::TooLong {
+                what,
+                name,
+                max_len,
+            } => {
+                write!(f, "{what} '{name}' is longer than {max_len} characters")
+            }
+            NameError::BadChar { what, name, c } => write!(
+                f,
+                "{what} '{name}' contains '{c}'; use only letters, digits, '-' and '_'"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for NameError {}
+
 /// Characters allowed in a prefix: it becomes part of service names and of file names.
-pub fn validate_prefix(prefix: &str) -> Result<(), String> {
+pub fn validate_prefix(prefix: &str) -> Result<(), NameError> {
     validate_name("prefix", prefix, 32)
 }
 
 /// Characters allowed in a site name (empty: a graph on one site): it becomes part of the
 /// domain's file names.
-pub fn validate_site(site: &str) -> Result<(), String> {
+pub fn validate_site(site: &str) -> Result<(), NameError> {
     validate_name("site", site, 16)
 }
 
-fn validate_name(what: &str, name: &str, max_len: usize) -> Result<(), String> {
+fn validate_name(what: &'static str, name: &str, max_len: usize) -> Result<(), NameError> {
     if name.len() > max_len {
-        return Err(format!(
-            "{what} '{name}' is longer than {max_len} characters"
-        ));
+        let name = name.to_string();
+        return Err(NameError::TooLong {
+            what,
+            name,
+            max_len,
+        });
     }
     match name
         .chars()
         .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
     {
-        Some(c) => Err(format!(
-            "{what} '{name}' contains '{c}'; use only letters, digits, '-' and '_'"
-        )),
+        Some(c) => Err(NameError::BadChar {
+            what,
+            name: name.to_string(),
+            c,
+        }),
         None => Ok(()),
     }
 }

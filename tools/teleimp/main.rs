@@ -217,7 +217,7 @@ pub fn with_node<T>(
 
 /// Makes `site` the process's site: every iceoryx2 domain it opens, and its children's, is
 /// that site's (teleimp_runtime::iceoryx_config reads it from the environment).
-fn enter_site(site: &str) -> Result<(), String> {
+fn enter_site(site: &str) -> Result<(), ipc_types::services::NameError> {
     ipc_types::services::validate_site(site)?;
     // Before any thread is started: nothing reads the environment concurrently.
     std::env::set_var(ipc_types::services::SITE_ENV, site);

@@ -85,8 +85,9 @@ pub fn iceoryx_config(prefix: &str) -> Result<Config, IceoryxError> {
 /// (`iox2_PREFIX.SITE_...`), which `teleimp link` joins; on two hosts the domains are
 /// apart anyway, on one host the site keeps them apart.
 pub fn site_config(prefix: &str, site: &str) -> Result<Config, IceoryxError> {
-    ipc_types::services::validate_prefix(prefix).map_err(IceoryxError)?;
-    ipc_types::services::validate_site(site).map_err(IceoryxError)?;
+    let name = |e: ipc_types::services::NameError| IceoryxError(e.to_string());
+    ipc_types::services::validate_prefix(prefix).map_err(name)?;
+    ipc_types::services::validate_site(site).map_err(name)?;
     // iceoryx2 warns that no config file was loaded; the defaults are what we want.
     // IOX2_LOG_LEVEL still overrides.
     set_log_level_from_env_or(LogLevel::Error);

@@ -405,7 +405,8 @@ fn check(
 /// file's, and exactly one process is `teleimp link` (and none without a link file).
 fn check_link(file: &GraphFile, dir: &Path) -> Result<Option<crate::link::Link>, (String, String)> {
     let s = &file.graph;
-    ipc_types::services::validate_site(&s.site).map_err(|r| ("graph.site".to_string(), r))?;
+    ipc_types::services::validate_site(&s.site)
+        .map_err(|r| ("graph.site".to_string(), r.to_string()))?;
     let links: Vec<usize> = (0..file.process.len())
         .filter(|&i| file.process[i].is_link())
         .collect();

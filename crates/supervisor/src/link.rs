@@ -86,7 +86,7 @@ fn check(file: LinkFile, origin: &Path) -> Result<Link, ConfigError> {
         if s.is_empty() {
             return Err(bad(format!("sites[{i}]"), "a site needs a name".into()));
         }
-        validate_site(s).map_err(|r| bad(format!("sites[{i}]"), r))?;
+        validate_site(s).map_err(|r| bad(format!("sites[{i}]"), r.to_string()))?;
     }
     if sites[0] == sites[1] {
         return Err(bad("sites".into(), format!("'{}' twice", sites[0])));
