@@ -4,6 +4,7 @@
 //! The solvers' configurations are the recording's (metadata `teleimp/config`: the files
 //! the graph passed with --config, else the built-in defaults).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use ipc_types::services::{BRIDGE_CONTROL, FRI_RECEIVED, FT, TRACE_LOOP};
@@ -69,29 +70,19 @@ pub fn run(args: RerunArgs) -> Result<(), Error> {
             eprintln!("teleimp rerun: {n} messages read");
         }
     }
-    let configs = teleimp_recording::metadata(&args.file)?
-        .into_iter()
-        .find(|(name, _)| name == "teleimp/config")
-        .map(|(_, m)| m)
-        .unwrap_or_default();
-    let config = |process: &str| -> Result<Option<(String, String)>, Error> {
-        let key = configs
-            .keys()
-            .find(|k| k.starts_with(&format!("{process} --config ")));
-        Ok(key.map(|k| (k.clone(), configs[k].clone())))
-    };
-    let me_cfg: MinEffortConfig = parse(config("min-effort-solver")?, &args.file)?;
-    let cms_cfg: CmsCdsConfig = parse(config("cms-cds-solver")?, &args.file)?;
+    // One read of the metadata: the configurations and the graph file.
+    let metadata = teleimp_recording::metadata(&args.file)?;
+    let record = |name: &str| metadata.iter().find(|(n, _)| n == name).map(|(_, m)| m);
+    let no_configs = Default::default();
+    let configs = record("teleimp/config").unwrap_or(&no_configs);
+    let graph = record("teleimp/graph").and_then(|g| g.get("text").cloned());
+    let me_cfg: MinEffortConfig = parse(recorded_config(configs, "min-effort-solver"), &args.file)?;
+    let cms_cfg: CmsCdsConfig = parse(recorded_config(configs, "cms-cds-solver"), &args.file)?;
     let reports = [
         teleimp_rerun::min_effort(SOLVER_MIN_EFFORT.name, &me_cfg, &inputs, &min_effort)?,
         teleimp_rerun::cms_cds(SOLVER_CMS_CDS.name, &cms_cfg, &inputs, &cms_cds)?,
     ];
-    let remote = bridge_remote(
-        &configs,
-        &graph_text(&args.file)?,
-        previous_tick,
-        &args.file,
-    )?;
+    let remote = bridge_remote(configs, &graph, previous_tick, &args.file)?;
     (bridge.commands, bridge.estimates) = (inputs.commands, inputs.estimates);
     bridge.targets = [min_effort.targets, cms_cds.targets];
     let commands = teleimp_rerun::bridge::bridge(ROBOT_COMMAND.name, remote, &bridge);
@@ -150,19 +141,19 @@ fn parse<T: DeserializeOwned + Default + Validate>(
     Ok(cfg)
 }
 
-/// The graph file stored in the recording's metadata (`teleimp/graph` text), if any.
-fn graph_text(file: &Path) -> Result<Option<String>, Error> {
-    Ok(teleimp_recording::metadata(file)?
-        .into_iter()
-        .find(|(name, _)| name == "teleimp/graph")
-        .and_then(|(_, m)| m.get("text").cloned()))
+/// The --config file `process` was started with, as the recording stores it (metadata
+/// `teleimp/config`: its key and text); None: it ran on its built-in defaults.
+fn recorded_config(configs: &BTreeMap<String, String>, process: &str) -> Option<(String, String)> {
+    let prefix = format!("{process} --config ");
+    let key = configs.keys().find(|k| k.starts_with(&prefix))?;
+    Some((key.clone(), configs[key].clone()))
 }
 
 /// fri-bridge as the recorded graph ran it: its configuration (the recorded --config file,
 /// else the built-in defaults) with the graph's flags applied (addresses do not change an
 /// answer: `${...}` placeholders stand for any port), and the targets trace/loop reports.
 fn bridge_remote(
-    configs: &std::collections::BTreeMap<String, String>,
+    configs: &BTreeMap<String, String>,
     graph: &Option<String>,
     previous_tick: Option<bool>,
     file: &Path,
@@ -191,10 +182,7 @@ fn bridge_remote(
             teleimp_bridge::Targets::ThisTick
         });
     }
-    let key = configs
-        .keys()
-        .find(|k| k.starts_with("fri-bridge --config "));
-    let cfg: teleimp_bridge::Config = parse(key.map(|k| (k.clone(), configs[k].clone())), file)?;
+    let cfg: teleimp_bridge::Config = parse(recorded_config(configs, "fri-bridge"), file)?;
     Ok(flags.apply(cfg)?)
 }
 

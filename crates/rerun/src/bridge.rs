@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 
 use bytemuck::bytes_of;
-use ipc_types::schema::{Described, FieldType};
+use ipc_types::schema::{Described, FieldType, Scalar, StructDesc};
 use ipc_types::{BridgeCommand, FriBridgeCounters, FriReceived, JointCommand, JointTarget};
 use ipc_types::{StiffnessEstimate, Wrench};
 use teleimp_bridge::{Cycle, Remote};
@@ -101,48 +101,39 @@ pub fn bridge(service: &str, remote: Remote, rec: &Recorded) -> Report {
     report
 }
 
-/// The first field of two commands that differs in its bytes: name (array fields with
-/// their index), recorded and re-run values.
+/// The first field of two commands that differs in its bytes: name (nested fields dotted,
+/// array entries with their index), recorded and re-run values.
 fn first_difference(a: &JointCommand, b: &JointCommand) -> Option<(String, String, String)> {
     let (x, y) = (bytes_of(a), bytes_of(b));
     let at = (0..x.len()).find(|&i| x[i] != y[i])?;
-    let word = |v: &[u8], o: usize| u64::from_le_bytes(v[o..o + 8].try_into().unwrap_or([0; 8]));
-    let mut fields = vec![(String::new(), JointCommand::DESC, 0usize)];
-    while let Some((prefix, desc, base)) = fields.pop() {
-        for f in desc.fields {
-            let start = base + f.offset;
-            if !(start..start + f.size).contains(&at) {
-                continue;
-            }
-            let name = format!("{prefix}{}", f.name);
-            let o = start + (at - start) / 8 * 8;
-            let show = |v: &[u8], float: bool| {
-                let w = word(v, o);
-                if float {
-                    format!("{:e}", f64::from_bits(w))
-                } else {
-                    w.to_string()
-                }
-            };
-            return match f.ty {
-                FieldType::Struct(inner) => {
-                    fields.push((format!("{name}."), *inner, start));
-                    break;
-                }
-                FieldType::Scalar(s) => {
-                    let float = s == ipc_types::schema::Scalar::F64;
-                    Some((name, show(x, float), show(y, float)))
-                }
-                FieldType::Array(s, _) => {
-                    let float = s == ipc_types::schema::Scalar::F64;
-                    Some((
-                        format!("{name}[{}]", (at - start) / 8),
-                        show(x, float),
-                        show(y, float),
-                    ))
-                }
-            };
+    let (name, float) = field_at(&JointCommand::DESC, 0, at)?;
+    // Every field is made of 8-byte words at 8-byte offsets (ipc-types' layout rule).
+    let o = at / 8 * 8;
+    let show = |v: &[u8]| {
+        let w = u64::from_le_bytes(v[o..o + 8].try_into().unwrap_or([0; 8]));
+        if float {
+            format!("{:e}", f64::from_bits(w))
+        } else {
+            w.to_string()
         }
+    };
+    Some((name, show(x), show(y)))
+}
+
+/// The field of `desc`, placed at `base` in the sample, that holds byte `at`: its name and
+/// whether it is an f64.
+fn field_at(desc: &StructDesc, base: usize, at: usize) -> Option<(String, bool)> {
+    let f =
+        (desc.fields.iter()).find(|f| (base + f.offset..base + f.offset + f.size).contains(&at))?;
+    let start = base + f.offset;
+    match f.ty {
+        FieldType::Struct(inner) => {
+            field_at(inner, start, at).map(|(name, float)| (format!("{}.{name}", f.name), float))
+        }
+        FieldType::Scalar(s) => Some((f.name.to_string(), s == Scalar::F64)),
+        FieldType::Array(s, _) => Some((
+            format!("{}[{}]", f.name, (at - start) / 8),
+            s == Scalar::F64,
+        )),
     }
-    None
 }

@@ -304,17 +304,15 @@ fn rerun<S: Solver>(
                 ];
                 let differs = fields.iter().find_map(|(name, a, b)| {
                     let i = (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits())?;
-                    Some((name, i, a[i], b[i]))
+                    let field = match a.len() {
+                        1 => name.to_string(),
+                        _ => format!("{name}[{i}]"),
+                    };
+                    Some((field, a[i], b[i]))
                 });
                 match differs {
                     None => report.identical += 1,
-                    Some((name, i, a, b)) => {
-                        let array = fields.iter().any(|f| f.0 == *name && f.1.len() > 1);
-                        let field = if array {
-                            format!("{name}[{i}]")
-                        } else {
-                            name.to_string()
-                        };
+                    Some((field, a, b)) => {
                         diverge(
                             &mut report,
                             service,
