@@ -14,13 +14,15 @@ use ipc_types::{fri_state, FriBridgeCounters, JointCommand, RobotSimCounters, Ro
 use teleimp_runtime::{Context, Subscriber};
 
 /// What the test reads of the loop: every robot/command, and the engagement of every
-/// robot/state by its FRI sequence counter.
+/// robot/state by its FRI sequence counter, with whether the bridge could command it
+/// (command mode, drives on, its mode, measured). The services keep a second of history,
+/// so the first commands read may answer monitor mode.
 struct Tap {
     _ctx: Context,
     commands: Subscriber<JointCommand>,
     states: Subscriber<RobotState>,
     seen: Vec<JointCommand>,
-    engaged: std::collections::HashMap<u64, f64>,
+    engaged: std::collections::HashMap<u64, (f64, bool)>,
 }
 
 impl Tap {
@@ -41,7 +43,11 @@ impl Tap {
         let engaged = &mut self.engaged;
         (self.states)
             .receive_all(|s| {
-                engaged.insert(s.fri_seq, s.engaged);
+                let held = ipc_types::remote_flags::DRIVES_OFF
+                    | ipc_types::remote_flags::MODE_MISMATCH
+                    | ipc_types::remote_flags::INVALID;
+                let commandable = s.fri_state == fri_state::COMMAND && s.remote_flags & held == 0;
+                engaged.insert(s.fri_seq, (s.engaged, commandable));
             })
             .unwrap();
     }
@@ -67,8 +73,9 @@ impl Tap {
     }
 
     /// The tick-to-tick steps of the commands seen (consecutive seqs only), each with the
-    /// engagement of the state its command answered and its safety flags.
-    fn steps(&self) -> Vec<(f64, f64, u64)> {
+    /// engagement of the state its command answered (-1: a state this reader missed), its
+    /// safety flags and whether that state was commandable.
+    fn steps(&self) -> Vec<(f64, f64, u64, bool)> {
         self.seen
             .windows(2)
             .filter(|w| w[1].header.seq == w[0].header.seq + 1)
@@ -76,8 +83,9 @@ impl Tap {
                 let step = (0..7)
                     .map(|i| (w[1].q[i] - w[0].q[i]).abs())
                     .fold(0.0, f64::max);
-                let share = self.engaged.get(&w[1].fri_seq).copied().unwrap_or(-1.0);
-                (step, share, w[1].safety)
+                let (share, commandable) = (self.engaged.get(&w[1].fri_seq).copied())
+                    .unwrap_or((-1.0, false));
+                (step, share, w[1].safety, commandable)
             })
             .collect()
     }
@@ -159,11 +167,15 @@ fn engage_and_disengage_ramp_between_the_mirror_and_the_solvers_without_a_step()
         down.len(),
         every(&down)
     );
-    // Disengaged in command mode: the mirror, flagged, and it does not move.
+    // Disengaged: the mirror, flagged, and it does not move; in command mode flagged as
+    // disengaged (the history's monitor-mode answers only as mirrored).
     let before = &steps[..up[0]];
-    assert!(before.len() > 500, "{} disengaged ticks", before.len());
+    let commandable = before.iter().filter(|s| s.3).count();
+    assert!(commandable > 500, "{commandable} disengaged ticks in command mode");
+    assert!(before.iter().all(|s| s.2 & cf::MIRRORED != 0 || s.1 > 0.0));
     assert!(before
         .iter()
+        .filter(|s| s.3)
         .all(|s| s.2 & cf::DISENGAGED != 0 || s.1 > 0.0));
     assert!(disengaged_steps < 1e-6, "{disengaged_steps}");
     // Both ramps take about their second, the share rising and falling monotonically.
@@ -203,7 +215,7 @@ fn with_robot_sims_drives_off_in_command_mode_the_bridge_mirrors_and_nothing_ste
     down(&prefix, sup);
 
     let steps = tap.steps();
-    let off = |s: &(f64, f64, u64)| s.2 & cf::DRIVES_OFF != 0;
+    let off = |s: &(f64, f64, u64, bool)| s.2 & cf::DRIVES_OFF != 0;
     let first_off = steps.iter().position(off).expect("the drives went off");
     let last_off = steps.iter().rposition(off).unwrap();
     let engaged_before = steps[..first_off]
