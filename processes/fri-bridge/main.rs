@@ -131,7 +131,7 @@ impl Node for Bridge {
         Ok(())
     }
 
-    fn after(&mut self) -> Result<(), Error> {
+    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
         Ok(self.state_pub.maintain()?)
     }
 

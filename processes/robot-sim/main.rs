@@ -100,7 +100,7 @@ impl Node for RobotSim {
         Ok(())
     }
 
-    fn after(&mut self) -> Result<(), Error> {
+    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
         self.fri.maintain()
     }
 

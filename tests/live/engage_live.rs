@@ -83,8 +83,8 @@ impl Tap {
                 let step = (0..7)
                     .map(|i| (w[1].q[i] - w[0].q[i]).abs())
                     .fold(0.0, f64::max);
-                let (share, commandable) = (self.engaged.get(&w[1].fri_seq).copied())
-                    .unwrap_or((-1.0, false));
+                let (share, commandable) =
+                    (self.engaged.get(&w[1].fri_seq).copied()).unwrap_or((-1.0, false));
                 (step, share, w[1].safety, commandable)
             })
             .collect()
@@ -171,7 +171,10 @@ fn engage_and_disengage_ramp_between_the_mirror_and_the_solvers_without_a_step()
     // disengaged (the history's monitor-mode answers only as mirrored).
     let before = &steps[..up[0]];
     let commandable = before.iter().filter(|s| s.3).count();
-    assert!(commandable > 500, "{commandable} disengaged ticks in command mode");
+    assert!(
+        commandable > 500,
+        "{commandable} disengaged ticks in command mode"
+    );
     assert!(before.iter().all(|s| s.2 & cf::MIRRORED != 0 || s.1 > 0.0));
     assert!(before
         .iter()

@@ -135,7 +135,7 @@ fn a_graph_of_two_sites_is_checked_with_its_link_file() {
         .to_string();
     let emg = format!("[[process]]\nname = \"emg-acquisition\"\nbinary = \"{EMG_ACQUISITION}\"\n");
     let link_process = format!(
-        "[[process]]\nname = \"link\"\nbinary = \"{TELEIMP}\"\nargs = [\"link\", \"--listen\", \
+        "[[process]]\nname = \"link\"\nbinary = \"{SITE_LINK}\"\nargs = [\"--listen\", \
          \"tcp/127.0.0.1:7447\"]\n"
     );
     for (graph, key, says) in [
@@ -155,9 +155,9 @@ fn a_graph_of_two_sites_is_checked_with_its_link_file() {
         (
             format!("[graph]\nsite = \"operator\"\nlink = \"{link}\"\n{emg}"),
             "process",
-            "no process runs `teleimp link`",
+            "no process runs site-link",
         ),
-        // `teleimp link` without a link file.
+        // site-link without a link file.
         (
             format!("[graph]\nsite = \"operator\"\n{emg}{link_process}"),
             "process[1]",

@@ -74,8 +74,8 @@ fn sensor_graph(dir: &Path, recorder: Option<&Path>) -> PathBuf {
     if let Some(out) = recorder {
         procs.push(proc(
             "recorder",
-            TELEIMP,
-            &["record", "--out", out.to_str().unwrap()],
+            RECORDER,
+            &["--out", out.to_str().unwrap()],
             &[],
         ));
     }
@@ -392,14 +392,8 @@ fn a_recorder_killed_after_5_s_is_recovered_and_damaged_files_are_refused() {
 fn estimator_graph(dir: &Path, out: &Path, services: &str, with_emg: bool) -> PathBuf {
     let mut procs = vec![proc(
         "recorder",
-        TELEIMP,
-        &[
-            "record",
-            "--out",
-            out.to_str().unwrap(),
-            "--services",
-            services,
-        ],
+        RECORDER,
+        &["--out", out.to_str().unwrap(), "--services", services],
         &[],
     )];
     if with_emg {
@@ -644,7 +638,7 @@ fn a_recording_of_the_full_graph_passes_the_mcap_doctor() {
     let graph = write_full_graph(&tmp.0, free_udp_port(), "");
     let mut text = std::fs::read_to_string(&graph).unwrap();
     text.push_str(&format!(
-        "\n[[process]]\nname = \"recorder\"\nbinary = \"{TELEIMP}\"\nargs = [\"record\", \"--out\", \"{}\"]\n",
+        "\n[[process]]\nname = \"recorder\"\nbinary = \"{RECORDER}\"\nargs = [\"--out\", \"{}\"]\n",
         file.display()
     ));
     std::fs::write(&graph, text).unwrap();

@@ -23,7 +23,7 @@ fn a_recorded_session_with_a_hot_swap_reruns_bit_for_bit() {
         let mut text = text.replace("binary = \"", "after = [\"recorder\"]\nbinary = \"");
         text = text.replace("after = [\"recorder\"]\nbinary = \"{ROBOT_SIM}\"", "");
         let recorder = format!(
-            "[[process]]\nname = \"recorder\"\nbinary = \"{TELEIMP}\"\nargs = [\"record\", \"--out\", \"{}\"]\n\n[[process]]",
+            "[[process]]\nname = \"recorder\"\nbinary = \"{RECORDER}\"\nargs = [\"--out\", \"{}\"]\n\n[[process]]",
             out.display()
         );
         let text = text.replacen("[[process]]", &recorder, 1);

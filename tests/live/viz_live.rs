@@ -68,7 +68,7 @@ fn foxglove_clients_see_the_graphs_samples() {
     let graph = write_full_graph(&tmp.0, free_udp_port(), "");
     let mut text = std::fs::read_to_string(&graph).unwrap();
     text.push_str(&format!(
-        "\n[[process]]\nname = \"viz\"\nbinary = \"{TELEIMP}\"\nargs = [\"viz\", \"--port\", \"{port}\"]\nafter = [\"robot-sim\"]\n"
+        "\n[[process]]\nname = \"viz\"\nbinary = \"{VIZ}\"\nargs = [\"--port\", \"{port}\"]\nafter = [\"robot-sim\"]\n"
     ));
     std::fs::write(&graph, text).unwrap();
     let ctx = Context::without_signal_handler(&format!("test-viz-{}", std::process::id()), &prefix)

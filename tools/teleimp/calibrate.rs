@@ -46,7 +46,7 @@ use teleimp_emg::{
 use teleimp_replay::{Layout, Row, Rows};
 use teleimp_sim::operator::{CalibrationSession, EmgGenerator, Operator, SessionKind};
 
-use crate::progress::Progress;
+use teleimp_runtime::progress::Progress;
 
 /// Seconds at the start of every session left to the filters.
 pub const WARMUP_S: f64 = 1.0;

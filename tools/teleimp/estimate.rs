@@ -67,7 +67,7 @@ pub fn run(a: EstimateArgs) -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     writeln!(out, "time_s,{}", names.join(","))?;
     let mut count = 0u64;
-    let mut progress = crate::progress::Progress::new(total as f64, total > 1 << 20);
+    let mut progress = teleimp_runtime::progress::Progress::new(total as f64, total > 1 << 20);
     while let Some(row) = rows.next() {
         let Row { t, values: raw, .. } = row?;
         let (env, p) = envelope.step(&raw);

@@ -18,15 +18,12 @@ use std::io::Write;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use clap::{Args, ValueEnum};
+use clap::Args;
 use iceoryx2::prelude::CallbackProgression;
-use ipc_types::schema::Described;
 use ipc_types::services::{
-    ServiceSpec, HEARTBEAT, LINK_ARRIVALS, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP,
-    TRACE_ROBOT,
+    HEARTBEAT, LINK_ARRIVALS, SOLVER_CMS_CDS, SOLVER_MIN_EFFORT, TRACE_LOOP, TRACE_ROBOT,
 };
 use ipc_types::{monotonic_ns, Heartbeat, JointTarget, LinkArrival, LoopTrace, RobotTrace};
-use serde::Serialize;
 use teleimp_latency::{summarize, Report, Stats, Window};
 use teleimp_runtime::{shutdown, Context};
 
@@ -258,28 +255,6 @@ fn print_report(r: &Report) {
     }
 }
 
-/// Role of a `teleimp ping-pong` helper.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Role {
-    Ping,
-    Pong,
-}
-
-const PING: ServiceSpec = ServiceSpec {
-    name: "baseline/ping",
-    sample: <JointTarget as Described>::DESC,
-    rate_hz: 1000,
-    history: 0,
-    buffer: 4,
-    max_publishers: 1,
-    max_subscribers: 2,
-    max_nodes: 4,
-};
-const PONG: ServiceSpec = ServiceSpec {
-    name: "baseline/pong",
-    ..PING
-};
-
 /// The two helper processes of `--baseline`, in a private iceoryx2 domain that is
 /// released when they have ended.
 struct Baseline {
@@ -296,11 +271,11 @@ impl Baseline {
             std::process::id()
         );
         let private = format!("{}{own}", &prefix[..prefix.len().min(32 - own.len())]);
-        let exe = std::env::current_exe().map_err(|e| format!("cannot find teleimp: {e}"))?;
+        let exe = crate::sibling("ping-pong").map_err(|e| e.to_string())?;
         let priority = bridge.and_then(fifo_priority);
         let spawn = |role: &str, extra: f64| {
             let mut c = Command::new(&exe);
-            c.args(["ping-pong", "--role", role, "--prefix", &private])
+            c.args(["--role", role, "--prefix", &private])
                 .arg("--seconds")
                 .arg(format!("{}", seconds + extra))
                 .stdin(Stdio::null())
@@ -309,7 +284,7 @@ impl Baseline {
                 c.arg("--rt-priority").arg(p.to_string());
             }
             c.spawn()
-                .map_err(|e| format!("cannot start {} ping-pong: {e}", exe.display()))
+                .map_err(|e| format!("cannot start {}: {e}", exe.display()))
         };
         let pong = spawn("pong", 1.0)?;
         std::thread::sleep(Duration::from_millis(100));
@@ -334,7 +309,7 @@ impl Baseline {
         if !status.success() {
             return Err(format!("the baseline's ping helper failed ({status})").into());
         }
-        Ok(serde_json::from_str::<BaselineOut>(out.trim())?.into())
+        Ok(teleimp_latency::baseline::Report::parse(&out)?.round_trip)
     }
 }
 
@@ -352,30 +327,6 @@ impl Drop for Baseline {
     }
 }
 
-#[derive(Serialize, serde::Deserialize)]
-struct BaselineOut {
-    n: usize,
-    p50_us: f64,
-    p90_us: f64,
-    p99_us: f64,
-    p99_9_us: f64,
-    max_us: f64,
-    missing: u64,
-}
-
-impl From<BaselineOut> for Stats {
-    fn from(b: BaselineOut) -> Self {
-        Stats {
-            n: b.n,
-            p50_us: b.p50_us,
-            p90_us: b.p90_us,
-            p99_us: b.p99_us,
-            p99_9_us: b.p99_9_us,
-            max_us: b.max_us,
-        }
-    }
-}
-
 /// SCHED_FIFO priority of `pid`, if it runs under SCHED_FIFO.
 fn fifo_priority(pid: u64) -> Option<i32> {
     let pid = pid as libc::pid_t;
@@ -387,81 +338,4 @@ fn fifo_priority(pid: u64) -> Option<i32> {
         let mut p = libc::sched_param { sched_priority: 0 };
         (libc::sched_getparam(pid, &mut p) == 0).then_some(p.sched_priority)
     }
-}
-
-/// `teleimp ping-pong`: one side of the baseline. The ping side publishes a sample every
-/// millisecond (absolute schedule) and waits for the pong side's answer; it prints the
-/// round trips' statistics as one JSON line.
-pub fn ping_pong(
-    prefix: &str,
-    role: Role,
-    seconds: f64,
-    rt_priority: Option<i32>,
-) -> Result<(), Box<dyn std::error::Error>> {
-    let ctx = Context::new(&format!("ping-pong-{}", std::process::id()), prefix)?;
-    for outcome in teleimp_runtime::realtime::apply(&teleimp_runtime::realtime::Settings {
-        priority: rt_priority,
-        ..Default::default()
-    }) {
-        eprintln!("ping-pong: real-time {outcome}");
-    }
-    let (rx_spec, tx_spec) = match role {
-        Role::Ping => (&PONG, &PING),
-        Role::Pong => (&PING, &PONG),
-    };
-    let rx = ctx.subscriber::<JointTarget>(rx_spec)?;
-    let tx = ctx.publisher::<JointTarget>(tx_spec)?;
-    let end = monotonic_ns() + (seconds * 1e9) as u64;
-    let fd = [rx.raw_fd()];
-    if role == Role::Pong {
-        while monotonic_ns() < end && !shutdown::requested() {
-            if teleimp_runtime::wait_any_readable(&fd, Duration::from_millis(100))? {
-                if let Some(s) = rx.latest()? {
-                    tx.publish(s)?;
-                }
-            }
-        }
-        return Ok(());
-    }
-    let mut trips = Vec::with_capacity((seconds * 1000.0) as usize + 1);
-    let mut missing = 0;
-    let mut due = monotonic_ns() + 1_000_000;
-    while due < end && !shutdown::requested() {
-        ipc_types::clock::sleep_until_ns(due);
-        let mut s = JointTarget::default();
-        let t0 = monotonic_ns();
-        s.header.origin_ns = t0;
-        tx.publish(s)?;
-        let deadline = t0 + 900_000;
-        loop {
-            let now = monotonic_ns();
-            if now >= deadline {
-                missing += 1;
-                break;
-            }
-            teleimp_runtime::wait_any_readable(&fd, Duration::from_nanos(deadline - now))?;
-            if rx.latest()?.is_some_and(|r| r.header.origin_ns == t0) {
-                trips.push(monotonic_ns() - t0);
-                break;
-            }
-        }
-        tx.maintain()?;
-        due += 1_000_000;
-        let now = monotonic_ns();
-        if now > due {
-            due = now + 1_000_000 - (now - due) % 1_000_000;
-        }
-    }
-    let s = Stats::of(trips);
-    let out = BaselineOut {
-        n: s.n,
-        p50_us: s.p50_us,
-        p90_us: s.p90_us,
-        p99_us: s.p99_us,
-        p99_9_us: s.p99_9_us,
-        max_us: s.max_us,
-        missing,
-    };
-    println!("{}", serde_json::to_string(&out)?);
-    Ok(())
 }

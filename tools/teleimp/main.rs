@@ -1,6 +1,7 @@
 //! teleimp: the one command-line tool of the Tele-Impedance stack.
 
-use std::path::PathBuf;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -11,15 +12,10 @@ mod control;
 mod estimate;
 mod experiment;
 mod latency;
-mod link;
 mod model;
-mod progress;
 mod record;
-mod replay;
 mod rerun;
 mod status;
-mod tap;
-mod viz;
 
 use teleimp_supervisor::graph;
 
@@ -143,16 +139,6 @@ enum Cmd {
     /// --baseline also runs a plain iceoryx2 ping-pong between two helper processes at 1 kHz
     /// in the same window and prints the loop's ratio to it. --json prints one object.
     Latency(latency::LatencyArgs),
-    /// One side of `teleimp latency --baseline` (started by it).
-    #[command(hide = true)]
-    PingPong {
-        #[arg(long, value_enum)]
-        role: latency::Role,
-        #[arg(long)]
-        seconds: f64,
-        #[arg(long)]
-        rt_priority: Option<i32>,
-    },
     /// Print the robot model at one configuration: pose and Jacobian of a frame, gravity
     /// torques tau_g, their derivative H = d tau_g/dq and the mass matrix M.
     ///
@@ -163,13 +149,19 @@ enum Cmd {
     /// Record every service of the graph into an MCAP file (ros2msg schemas, CDR messages)
     /// that Foxglove and the Python mcap-ros2-support packages decode.
     ///
-    /// Runs until Ctrl-C, SIGTERM (`teleimp down` when it is a process of the graph) or
-    /// --seconds, then prints per service the messages, their rate and the losses. Also
-    /// --recover FILE: rebuild a recording whose recorder died.
-    Record(record::RecordArgs),
+    /// Runs the recorder (processes/recorder) in this terminal with these flags (`teleimp
+    /// record --help` shows them) until Ctrl-C, SIGTERM or --seconds, then prints per
+    /// service the messages, their rate and the losses. Offline, on recordings: --recover
+    /// FILE [--out OUT] rebuilds a recording whose recorder died; --schemas prints the
+    /// ros2msg schema of every sample type; --export-msgs DIR writes them as the ROS 2
+    /// package teleimp_msgs.
+    #[command(disable_help_flag = true)]
+    Record(Forwarded),
     /// Publish a recording's samples on their services with the original pacing (or
-    /// faster), e.g. recorded EMG into a fresh graph's stiffness-estimator.
-    Replay(replay::ReplayArgs),
+    /// faster), e.g. recorded EMG into a fresh graph's stiffness-estimator: runs the replay
+    /// process (processes/replay) in this terminal (`teleimp replay --help`).
+    #[command(disable_help_flag = true)]
+    Replay(Forwarded),
     /// Feed a recording's solver inputs through the solvers again, in process, and compare
     /// every recorded target to the bit.
     ///
@@ -183,17 +175,49 @@ enum Cmd {
     /// nothing: its estimates are inputs.
     Rerun(rerun::RerunArgs),
     /// Serve the running graph to Foxglove (or Lichtblick) over its WebSocket protocol on
-    /// 127.0.0.1: every service with the recorder's schemas, decimated (default 100 Hz),
+    /// 127.0.0.1: runs the viz process (processes/viz) in this terminal (`teleimp viz
+    /// --help`). Every service with the recorder's schemas, decimated (default 100 Hz),
     /// plus the arm's frames, the stiffness ellipsoids and the force arrow. Layout:
     /// tools/foxglove/teleimp-layout.json.
-    Viz(viz::VizArgs),
-    /// One site's end of the link between the two sites of a graph (the operator's and the
-    /// robot's, configs/graphs/operator_site.toml and robot_site.toml): relays the services
-    /// of the link file ([graph] link) to and from the other site over zenoh, with
-    /// iceoryx2's own tunnel, each with its ipc-types QoS. Also measures the other host's
-    /// clock offset and the round trip (link/clock), and reports every sample that arrives
-    /// with its delay (link/arrivals, shown by `teleimp latency`).
-    Link(link::LinkArgs),
+    #[command(disable_help_flag = true)]
+    Viz(Forwarded),
+    /// One site's end of the link between the two sites of a graph: runs site-link
+    /// (processes/site-link) in this terminal (`teleimp link --help`). It relays the
+    /// services of the link file ([graph] link) to and from the other site over zenoh,
+    /// with iceoryx2's own tunnel, measures the other host's clock offset and the round
+    /// trip (link/clock), and reports every sample that arrives with its delay
+    /// (link/arrivals, shown by `teleimp latency`). In a graph, the process is site-link.
+    #[command(disable_help_flag = true)]
+    Link(Forwarded),
+}
+
+/// The flags of a graph process run from the CLI, passed on as they are.
+#[derive(clap::Args, Debug)]
+struct Forwarded {
+    /// The program's flags (`--help` for its own).
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, num_args = 0..)]
+    args: Vec<OsString>,
+}
+
+/// A program of the graph, found as the supervisor finds it (next to this executable,
+/// then on PATH).
+pub fn sibling(binary: &str) -> Result<PathBuf, Box<dyn std::error::Error>> {
+    Ok(graph::resolve_binary(binary, Path::new("."))?)
+}
+
+/// Becomes the graph process `binary` with `args`, in the graph `prefix` (the site is in
+/// the environment already): its output, signals and exit status are the command's.
+fn exec_process(binary: &str, args: &[OsString], prefix: &str) -> Box<dyn std::error::Error> {
+    use std::os::unix::process::CommandExt;
+    let path = match sibling(binary) {
+        Ok(p) => p,
+        Err(e) => return e,
+    };
+    let e = std::process::Command::new(&path)
+        .args(args)
+        .env(ipc_types::services::PREFIX_ENV, prefix)
+        .exec();
+    format!("cannot run {}: {e}", path.display()).into()
 }
 
 /// Runs `f` with a short-lived node of the CLI in the graph `prefix`, then, with that node
@@ -300,21 +324,23 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
             latency::latency(&cli.prefix, &args)
         }
-        Cmd::PingPong {
-            role,
-            seconds,
-            rt_priority,
-        } => latency::ping_pong(&cli.prefix, role, seconds, rt_priority),
         Cmd::Model(args) => model::model(args),
-        Cmd::Record(args) => record::run(args, &cli.prefix),
-        Cmd::Viz(args) => viz::run(args, &cli.prefix),
-        Cmd::Link(args) => link::run(args, &cli.prefix),
-        Cmd::Replay(args) => replay::run(args, &cli.prefix),
+        Cmd::Record(f) => match record::offline(&f.args) {
+            Some(done) => done,
+            None => Err(exec_process("recorder", &f.args, &cli.prefix)),
+        },
+        Cmd::Viz(f) => Err(exec_process("viz", &f.args, &cli.prefix)),
+        Cmd::Link(f) => Err(exec_process("site-link", &f.args, &cli.prefix)),
+        Cmd::Replay(f) => Err(exec_process("replay", &f.args, &cli.prefix)),
         Cmd::Rerun(args) => rerun::run(args),
     }
 }
 
 fn main() -> ExitCode {
+    // Output piped into `head` ends the command quietly, as for any Unix tool, instead of
+    // a panic on the first print after the pipe closed.
+    // SAFETY: restores the default disposition of one signal before any thread starts.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -14,7 +14,51 @@ use ipc_types::{
     command_flags as cf, robot_trace_flags as tf, Heartbeat, JointTarget, LinkArrival, LoopTrace,
     RobotSimCounters, RobotTrace,
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+/// The bare loop `teleimp latency --baseline` compares the graph's loop with: a plain
+/// iceoryx2 ping-pong between two helper processes (processes/ping-pong) at 1 kHz.
+pub mod baseline {
+    use ipc_types::schema::Described;
+    use ipc_types::services::ServiceSpec;
+    use ipc_types::JointTarget;
+    use serde::{Deserialize, Serialize};
+
+    /// The ping side publishes here, the pong side answers on [`PONG`].
+    pub const PING: ServiceSpec = ServiceSpec {
+        name: "baseline/ping",
+        sample: <JointTarget as Described>::DESC,
+        rate_hz: 1000,
+        history: 0,
+        buffer: 4,
+        max_publishers: 1,
+        max_subscribers: 2,
+        max_nodes: 4,
+    };
+    pub const PONG: ServiceSpec = ServiceSpec {
+        name: "baseline/pong",
+        ..PING
+    };
+
+    /// What the ping side reports: its round trips and the pings not answered in 0.9 ms.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct Report {
+        #[serde(flatten)]
+        pub round_trip: super::Stats,
+        pub missing: u64,
+    }
+
+    impl Report {
+        /// The report in the helper's output (its exit summary, "NAME: {...}").
+        pub fn parse(out: &str) -> Result<Self, String> {
+            let json = out
+                .lines()
+                .find_map(|l| l.find('{').map(|i| &l[i..]))
+                .ok_or_else(|| format!("no report in the ping helper's output: {out:?}"))?;
+            serde_json::from_str(json).map_err(|e| format!("the ping helper's report {json}: {e}"))
+        }
+    }
+}
 
 /// Percentile of sorted `v` by the nearest-rank method.
 pub fn percentile(sorted: &[u64], p: f64) -> u64 {
@@ -27,7 +71,7 @@ pub fn percentile(sorted: &[u64], p: f64) -> u64 {
 }
 
 /// p50 / p99 / p99.9 / max of a set of durations, in us.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Stats {
     pub n: usize,
     pub p50_us: f64,

@@ -132,6 +132,17 @@ impl SampleClock {
         self.tick_at(monotonic_ns())
     }
 
+    /// Sleeps until the next sample is due, but at most `max` (a node's wait: the heartbeat
+    /// goes on meanwhile); the sample, once it is due.
+    pub fn wait_at_most(&mut self, max: std::time::Duration) -> Option<Tick> {
+        let (now, due) = (monotonic_ns(), self.next_due_ns());
+        if due > now {
+            sleep_until_ns(due.min(now.saturating_add(max.as_nanos() as u64)));
+        }
+        let now = monotonic_ns();
+        (now >= due).then(|| self.tick_at(now))
+    }
+
     /// When the last sample of the next frame is due, ns (one sample per frame: the next
     /// sample's due time).
     pub fn frame_due_ns(&self) -> u64 {

@@ -14,7 +14,8 @@
 //! - [`realtime`]: optional SCHED_FIFO / affinity / mlockall, applied when permitted;
 //! - [`ProcessArgs`]: the command-line flags every process shares;
 //! - [`clock::SampleClock`]: the absolute-time sample clock of the acquisition processes;
-//! - [`log_limit`]: at most a few log lines of one kind per second.
+//! - [`log_limit`]: at most a few log lines of one kind per second;
+//! - [`progress`]: one style of progress bar on stderr, drawn only on a terminal.
 //! - [`peer_clock`]: another host's clock offset from timestamped exchanges (`teleimp link`).
 //!
 //! It is not for algorithms (those live in the pure crates) nor for the layout of the
@@ -29,6 +30,7 @@ mod ipc;
 pub mod log_limit;
 pub mod node;
 pub mod peer_clock;
+pub mod progress;
 pub mod realtime;
 mod request;
 pub mod shutdown;

@@ -49,9 +49,10 @@ pub trait Node: Sized {
     /// Handles the input that woke the node.
     fn on_wake(&mut self) -> Result<(), Error>;
 
-    /// Called on every pass of the loop after the wake-up (or the timeout): the place for
-    /// maintenance that must go on without input (iceoryx2 connection updates).
-    fn after(&mut self) -> Result<(), Error> {
+    /// Called on every pass of the loop after the wake-up (or the timeout), with the
+    /// node's context: the place for maintenance that must go on without input (iceoryx2
+    /// connection updates, ports for services that appeared later).
+    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
         Ok(())
     }
 
@@ -75,6 +76,13 @@ pub trait Node: Sized {
     /// stops as on SIGTERM.
     fn finished(&self) -> bool {
         false
+    }
+
+    /// Called once when the loop has ended (shutdown or [`Node::finished`]), before the
+    /// STOPPING heartbeat: the place to drain the last input and close files and servers.
+    /// An error here is the process's error.
+    fn close(&mut self) -> Result<(), Error> {
+        Ok(())
     }
 
     /// The exit summary, printed as "NAME: SUMMARY".
@@ -113,18 +121,25 @@ fn drive<N: Node>(
     heartbeat: &mut HeartbeatSender,
     node: &mut N,
 ) -> Result<(), Error> {
-    while !shutdown::requested() && !node.finished() {
-        if node.wait(MAX_SLEEP)? {
-            node.on_wake()?;
+    let ran = (|| {
+        while !shutdown::requested() && !node.finished() {
+            if node.wait(MAX_SLEEP)? {
+                node.on_wake()?;
+            }
+            node.after(ctx)?;
+            if node.heartbeat_due() {
+                heartbeat.send_now(node.state(), node.ticks(), node.counters())?;
+            } else {
+                heartbeat.maybe_send(node.state(), node.ticks(), node.counters())?;
+            }
         }
-        node.after()?;
-        if node.heartbeat_due() {
-            heartbeat.send_now(node.state(), node.ticks(), node.counters())?;
-        } else {
-            heartbeat.maybe_send(node.state(), node.ticks(), node.counters())?;
-        }
-    }
+        Ok::<(), Error>(())
+    })();
+    // Closed also after a failed pass: a recorder's file gets its footer either way.
+    let closed = node.close();
     heartbeat.send_now(process_state::STOPPING, node.ticks(), node.counters())?;
+    ran?;
+    closed?;
     println!("{}: {}", ctx.name, node.summary());
     Ok(())
 }

@@ -207,6 +207,9 @@ fn expand_ports(arg: &str, ports: &BTreeMap<String, u16>) -> Result<String, Stri
     Ok(out)
 }
 
+/// The program of a site's end of the link (processes/site-link).
+pub const LINK_BINARY: &str = "site-link";
+
 /// A checked graph, ready to start.
 #[derive(Debug, Clone)]
 pub struct Graph {
@@ -220,10 +223,9 @@ pub struct Graph {
 }
 
 impl ProcessSpec {
-    /// Whether the process is `teleimp link`.
+    /// Whether the process is site-link, a site's end of the link.
     pub fn is_link(&self) -> bool {
-        Path::new(&self.binary).file_name() == Some("teleimp".as_ref())
-            && self.args.first().map(String::as_str) == Some("link")
+        Path::new(&self.binary).file_name() == Some(LINK_BINARY.as_ref())
     }
 }
 
@@ -414,7 +416,7 @@ fn check_link(file: &GraphFile, dir: &Path) -> Result<Option<crate::link::Link>,
         return match links.first() {
             Some(i) => Err((
                 format!("process[{i}]"),
-                "`teleimp link` needs [graph] link, the file of the services that cross".into(),
+                format!("{LINK_BINARY} needs [graph] link, the file of the services that cross"),
             )),
             None => Ok(None),
         };
@@ -450,11 +452,11 @@ fn check_link(file: &GraphFile, dir: &Path) -> Result<Option<crate::link::Link>,
         [_] => Ok(Some(link)),
         [] => Err((
             "process".into(),
-            "the graph has a link but no process runs `teleimp link`".into(),
+            format!("the graph has a link but no process runs {LINK_BINARY}"),
         )),
         [_, second, ..] => Err((
             format!("process[{second}]"),
-            "a second `teleimp link`: one per site".into(),
+            format!("a second {LINK_BINARY}: one per site"),
         )),
     }
 }

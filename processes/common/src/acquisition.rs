@@ -362,7 +362,7 @@ impl<S: OpenSource> Node for Acquisition<S> {
         Ok(())
     }
 
-    fn after(&mut self) -> Result<(), Error> {
+    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
         Ok(self.publisher.maintain()?)
     }
 

@@ -5,10 +5,13 @@
 //!   around the solver, the target or the idle record out;
 //! - [`acquisition`]: the node the acquisition processes are (emg, mocap, ft): one sensor
 //!   stream at its rate on the graph's sample clock, from a simulated, device or replayed
-//!   source.
+//!   source;
+//! - [`tap`]: a subscriber of any sample type, drained as bytes (recorder, viz,
+//!   site-link).
 //!
 //! Not for algorithms (crates/control, crates/dsp) nor for one process's own I/O (its
 //! directory in processes/).
 
 pub mod acquisition;
 pub mod solver;
+pub mod tap;

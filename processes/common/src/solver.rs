@@ -209,7 +209,7 @@ impl<I: Inputs> Node for SolverNode<I> {
         Ok(())
     }
 
-    fn after(&mut self) -> Result<(), Error> {
+    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
         Ok(self.targets.maintain()?)
     }
 

@@ -28,6 +28,9 @@ pub const ESTIMATOR: &str = env!("CARGO_BIN_EXE_stiffness-estimator");
 pub const MIN_EFFORT: &str = env!("CARGO_BIN_EXE_min-effort-solver");
 pub const CMS_CDS: &str = env!("CARGO_BIN_EXE_cms-cds-solver");
 pub const FT_ACQUISITION: &str = env!("CARGO_BIN_EXE_ft-acquisition");
+pub const RECORDER: &str = env!("CARGO_BIN_EXE_recorder");
+pub const VIZ: &str = env!("CARGO_BIN_EXE_viz");
+pub const SITE_LINK: &str = env!("CARGO_BIN_EXE_site-link");
 
 /// A prefix no other test (or test run) uses.
 pub fn unique_prefix(tag: &str) -> String {

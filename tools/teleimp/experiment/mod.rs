@@ -10,7 +10,7 @@ use teleimp_experiment::paper1::{self, Paper1};
 use teleimp_experiment::paper2::{self, Paper2};
 use teleimp_experiment::scene::{Choices, Norm, Weight};
 
-use crate::progress::Progress;
+use teleimp_runtime::progress::Progress;
 
 mod figures;
 mod report;

@@ -9,7 +9,7 @@ use teleimp_experiment::sensitivity as sens;
 
 use super::figures::*;
 use super::{prepare, write, SensitivityArgs};
-use crate::progress::Progress;
+use teleimp_runtime::progress::Progress;
 
 const WEIGHTS: [Weight; 2] = [Weight::Identity, Weight::InverseTorqueSquared];
 const PAYLOADS: [f64; 3] = [0.0, 0.5, 1.0];

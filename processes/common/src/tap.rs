@@ -1,6 +1,6 @@
-//! A subscriber of any sample type, for the commands that take every service of a graph
-//! (`teleimp record`, `teleimp viz`, `teleimp link`): each drained sample as its publisher, its header and
-//! its bytes, so that the command needs no code per sample type.
+//! A subscriber of any sample type, for the processes that take every service of a graph
+//! (recorder, viz, site-link): each drained sample as its publisher, its header and its
+//! bytes, so that the process needs no code per sample type.
 
 use ipc_types::services::ServiceSpec;
 use ipc_types::{Header, Sample, SampleVisitor};
@@ -52,7 +52,7 @@ pub fn subscribe(ctx: &Context, spec: &ServiceSpec) -> Option<Result<Box<dyn Tap
 }
 
 /// Per publisher, the samples missing from its sequence and the samples not newer than the
-/// newest seen (duplicates, reordering): `teleimp record`'s seq gaps, `teleimp link`'s
+/// newest seen (duplicates, reordering): the recorder's seq gaps, site-link's
 /// arrivals.
 #[derive(Debug, Default)]
 pub struct SeqGaps {

@@ -1,5 +1,5 @@
-//! Progress bars on stderr for the long commands (experiment, calibrate, estimate,
-//! replay), one style for all: indicatif draws them only when stderr is a terminal, so
+//! Progress bars on stderr for the long commands (experiment, calibrate, estimate) and
+//! the replay process, one style for all: indicatif draws them only when stderr is a terminal, so
 //! piped output and tests see none.
 
 use indicatif::{ProgressBar, ProgressStyle};
