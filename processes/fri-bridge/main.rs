@@ -131,10 +131,6 @@ impl Node for Bridge {
         Ok(())
     }
 
-    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
-        Ok(self.state_pub.maintain()?)
-    }
-
     fn ticks(&self) -> u64 {
         self.counters.answered
     }

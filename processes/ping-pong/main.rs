@@ -107,7 +107,7 @@ impl Node for PingPong {
                 break;
             }
         }
-        Ok(self.tx.maintain()?)
+        Ok(())
     }
 
     fn finished(&self) -> bool {

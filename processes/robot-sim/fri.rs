@@ -235,11 +235,6 @@ impl Fri {
         });
     }
 
-    /// Iceoryx2 connection updates.
-    pub fn maintain(&self) -> Result<(), Error> {
-        Ok(self.traces.maintain()?)
-    }
-
     /// Says what the end of a cycle changed.
     fn log(&mut self, robot: &Kuka<PegInHole>, end: &CycleEnd) {
         if robot.powered() != self.powered {

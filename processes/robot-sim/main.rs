@@ -100,10 +100,6 @@ impl Node for RobotSim {
         Ok(())
     }
 
-    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
-        self.fri.maintain()
-    }
-
     fn ticks(&self) -> u64 {
         self.robot.session().counters().measurements
     }

@@ -3,8 +3,9 @@
 //! [`Subscriber`] attaches to a WaitSet through its listener.
 
 use core::time::Duration;
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::fmt;
+use std::rc::{Rc, Weak};
 
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::node::{NodeDetails, NodeView};
@@ -206,11 +207,19 @@ pub fn release_domain(config: &Config) -> Result<Released, IceoryxError> {
     })
 }
 
-/// One process's handle on the graph: its iceoryx2 node under the graph prefix.
+/// One process's handle on the graph: its iceoryx2 node under the graph prefix, and the
+/// publishers made from it, which [`Context::maintain`] keeps connected (a node's loop
+/// calls it on every pass).
 pub struct Context {
     pub node: Node<ipc::Service>,
     pub prefix: String,
     pub name: String,
+    publishers: RefCell<Vec<Weak<dyn Maintained>>>,
+}
+
+/// A port that looks for new peers now and then.
+trait Maintained {
+    fn maintain(&self) -> Result<(), IceoryxError>;
 }
 
 impl Context {
@@ -241,6 +250,7 @@ impl Context {
             node,
             prefix: prefix.to_string(),
             name: name.to_string(),
+            publishers: RefCell::new(Vec::new()),
         })
     }
 
@@ -316,13 +326,28 @@ impl Context {
             .create()
             .map_err(err(format!("cannot create a publisher on '{full}'")))?;
         let notifier = notifier(&event, &full)?;
-        Ok(Publisher {
+        let port = Rc::new(PublisherPort {
             publisher,
             notifier,
             name: full,
             seq: Cell::new(0),
             last_update_ns: Cell::new(monotonic_ns()),
-        })
+        });
+        let weak: Weak<PublisherPort<T>> = Rc::downgrade(&port);
+        self.publishers.borrow_mut().push(weak);
+        Ok(Publisher { port })
+    }
+
+    /// Looks for new subscribers of every publisher of this context still alive, each at
+    /// most every [`UPDATE_CONNECTIONS_NS`]: the loop of a node does it after every pass,
+    /// outside the time-critical part.
+    pub fn maintain(&self) -> Result<(), IceoryxError> {
+        let mut publishers = self.publishers.borrow_mut();
+        publishers.retain(|p| p.strong_count() > 0);
+        for p in publishers.iter().filter_map(Weak::upgrade) {
+            p.maintain()?;
+        }
+        Ok(())
     }
 
     /// A subscriber that can wake a WaitSet: the publishers notify its listener on every
@@ -378,8 +403,13 @@ impl Context {
 }
 
 /// Publishes samples of `T` and wakes the subscribers. Numbers the samples: `header.seq`
-/// is set here, +1 per sample.
+/// is set here, +1 per sample. Its context keeps it connected to new subscribers
+/// ([`Context::maintain`]).
 pub struct Publisher<T: Sample> {
+    port: Rc<PublisherPort<T>>,
+}
+
+struct PublisherPort<T: Sample> {
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     name: String,
@@ -393,17 +423,17 @@ const UPDATE_CONNECTIONS_NS: u64 = 100_000_000;
 
 impl<T: Sample> Publisher<T> {
     pub fn name(&self) -> &str {
-        &self.name
+        &self.port.name
     }
 
     /// Number of samples sent so far (the next sample's seq).
     pub fn sent(&self) -> u64 {
-        self.seq.get()
+        self.port.seq.get()
     }
 
     /// Continues the numbering at `seq` (a replacement instance continuing a stream).
     pub fn set_next_seq(&self, seq: u64) {
-        self.seq.set(seq);
+        self.port.seq.set(seq);
     }
 
     /// Sends `value` as seq `seq` (a stream numbered by its input, such as a hot-swap
@@ -432,38 +462,51 @@ impl<T: Sample> Publisher<T> {
     /// readers poll (traces) and for a frame of samples followed by one
     /// [`Publisher::notify`].
     pub fn publish_quiet(&self, mut value: T) -> Result<(), IceoryxError> {
-        value.header_mut().seq = self.seq.get();
-        let sample = self.publisher.loan_uninit().map_err(lazy_err(|| {
-            format!("cannot loan a sample on '{}'", self.name)
+        value.header_mut().seq = self.port.seq.get();
+        let sample = self.port.publisher.loan_uninit().map_err(lazy_err(|| {
+            format!("cannot loan a sample on '{}'", self.port.name)
         }))?;
         sample
             .write_payload(value)
             .send()
-            .map_err(lazy_err(|| format!("cannot send on '{}'", self.name)))?;
-        self.seq.set(self.seq.get() + 1);
+            .map_err(lazy_err(|| format!("cannot send on '{}'", self.port.name)))?;
+        self.port.seq.set(self.port.seq.get() + 1);
         Ok(())
     }
 
     /// Wakes the listeners once, e.g. after a frame of samples sent with
     /// [`Publisher::publish_quiet`].
     pub fn notify(&self) -> Result<(), IceoryxError> {
-        self.notifier
+        self.port
+            .notifier
             .notify()
             .map(|_| ())
-            .map_err(lazy_err(|| format!("cannot notify on '{}'", self.name)))
+            .map_err(lazy_err(|| {
+                format!("cannot notify on '{}'", self.port.name)
+            }))
     }
 
     /// Looks for new subscribers now: before a rare sample (a request) that must reach a
     /// subscriber which may have appeared since the last look.
     pub fn connect_now(&self) -> Result<(), IceoryxError> {
-        self.last_update_ns.set(monotonic_ns());
-        self.publisher.update_connections().map_err(lazy_err(|| {
-            format!("cannot update connections on '{}'", self.name)
-        }))
+        self.port.last_update_ns.set(monotonic_ns());
+        self.port
+            .publisher
+            .update_connections()
+            .map_err(lazy_err(|| {
+                format!("cannot update connections on '{}'", self.port.name)
+            }))
     }
 
-    /// Looks for new subscribers if [`UPDATE_CONNECTIONS_NS`] passed since the last look.
+    /// Looks for new subscribers if [`UPDATE_CONNECTIONS_NS`] passed since the last look
+    /// (what [`Context::maintain`] does for every publisher).
     pub fn maintain(&self) -> Result<(), IceoryxError> {
+        self.port.maintain()
+    }
+}
+
+impl<T: Sample> Maintained for PublisherPort<T> {
+    fn maintain(&self) -> Result<(), IceoryxError> {
         let now = monotonic_ns();
         if now.saturating_sub(self.last_update_ns.get()) > UPDATE_CONNECTIONS_NS {
             self.last_update_ns.set(now);

@@ -50,8 +50,9 @@ pub trait Node: Sized {
     fn on_wake(&mut self) -> Result<(), Error>;
 
     /// Called on every pass of the loop after the wake-up (or the timeout), with the
-    /// node's context: the place for maintenance that must go on without input (iceoryx2
-    /// connection updates, ports for services that appeared later).
+    /// node's context: the place for work that must go on without input (ports for
+    /// services that appeared later). The publishers' connection updates are the loop's
+    /// own, after this ([`Context::maintain`]).
     fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
         Ok(())
     }
@@ -127,6 +128,7 @@ fn drive<N: Node>(
                 node.on_wake()?;
             }
             node.after(ctx)?;
+            ctx.maintain()?;
             if node.heartbeat_due() {
                 heartbeat.send_now(node.state(), node.ticks(), node.counters())?;
             } else {

@@ -209,10 +209,6 @@ impl<I: Inputs> Node for SolverNode<I> {
         Ok(())
     }
 
-    fn after(&mut self, _ctx: &Context) -> Result<(), Error> {
-        Ok(self.targets.maintain()?)
-    }
-
     fn ticks(&self) -> u64 {
         self.ticks
     }
