@@ -22,7 +22,7 @@ use clap::Args as ClapArgs;
 use ipc_types::{monotonic_ns, EmgSample, N_EMG};
 use teleimp_lsl::{format_name, Inlet, Lsl};
 
-use teleimp_nodes::acquisition::SourceStats;
+use teleimp_nodes::acquisition::{DevicePaced, SourceStats};
 
 /// The rate sensors/emg carries.
 const RATE_HZ: f64 = 2000.0;
@@ -198,7 +198,7 @@ impl LslSource {
     }
 
     /// Waits at most `max` for the next sample, then takes the ones already waiting.
-    pub fn receive(
+    fn receive_samples(
         &mut self,
         max: Duration,
         out: &mut Vec<(EmgSample, Option<u64>)>,
@@ -280,13 +280,25 @@ impl LslSource {
         out.push((sample, Some(origin.min(monotonic_ns()))));
     }
 
-    pub fn stats(&self) -> SourceStats {
-        self.stats
-    }
-
     /// The LSL clock is this host's CLOCK_MONOTONIC; a check at start that it is.
     pub fn clock_matches(&self) -> bool {
         let lsl_ns = (self.lsl.local_clock() * 1e9) as i64;
         (lsl_ns - monotonic_ns() as i64).abs() < 10_000_000
+    }
+}
+
+impl DevicePaced for LslSource {
+    type Sample = EmgSample;
+
+    fn receive(
+        &mut self,
+        max: Duration,
+        out: &mut Vec<(EmgSample, Option<u64>)>,
+    ) -> Result<(), Error> {
+        self.receive_samples(max, out)
+    }
+
+    fn stats(&self) -> SourceStats {
+        self.stats
     }
 }

@@ -14,13 +14,11 @@
 
 mod lsl;
 
-use std::time::Duration;
-
 use ipc_types::services::{ServiceSpec, EMG};
 use ipc_types::{EmgCounters, EmgSample, N_EMG};
 use lsl::{LslArgs, LslSource};
 use teleimp_nodes::acquisition::{
-    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+    self, Acquisition, Opened, Paced, SimAndReplay, SimOrReplay, Stream,
 };
 use teleimp_replay::Cursor;
 use teleimp_runtime::node::{self, Error};
@@ -47,102 +45,70 @@ enum Kind {
     Lsl,
 }
 
-/// The samples' source.
-enum Emg {
-    Sim(Box<(Operator, EmgGenerator)>),
-    Replay(Cursor<N_EMG>),
-    Lsl(Box<LslSource>),
+/// The simulated operator's EMG, on the scripted task.
+struct Simulated(Box<(Operator, EmgGenerator)>);
+
+impl acquisition::Simulated for Simulated {
+    type Sample = EmgSample;
+    fn at(&mut self, t: f64) -> EmgSample {
+        let (operator, generator) = &mut *self.0;
+        let (c, f) = Operator::script(t);
+        let raw = generator.sample(&operator.activations(c, f), &operator.mvc);
+        EmgSample {
+            raw,
+            ..Default::default()
+        }
+    }
 }
 
-impl Source for Emg {
+/// A recorded stream, resampled to the stream's rate.
+struct Replayed(Cursor<N_EMG>);
+
+impl acquisition::Replayed for Replayed {
     type Sample = EmgSample;
-    type Counters = EmgCounters;
+    fn at(&mut self, t: f64) -> Option<(EmgSample, bool)> {
+        let (raw, gap) = self.0.sample(t)?;
+        let s = EmgSample {
+            raw,
+            ..Default::default()
+        };
+        Some((s, gap))
+    }
+    fn rewind(&mut self) {
+        self.0.rewind();
+    }
+}
+
+struct Emg;
+
+impl Stream for Emg {
+    const NAME: &'static str = "emg-acquisition";
     const SERVICE: &'static ServiceSpec = &EMG;
     /// 1 ms of the 2 kHz stream per wake-up.
     const FRAME: u64 = 2;
+    const ORIGIN_AT_DUE: bool = true;
     const STAMP_AT_ORIGIN: bool = true;
-
-    fn clock_start(&self) -> ClockStart {
-        match self {
-            Emg::Sim(_) => ClockStart::GraphEpoch,
-            Emg::Replay(_) => ClockStart::Now,
-            Emg::Lsl(_) => ClockStart::Device,
-        }
-    }
-
-    fn receive(
-        &mut self,
-        max: Duration,
-        out: &mut Vec<(EmgSample, Option<u64>)>,
-    ) -> Result<(), Error> {
-        match self {
-            Emg::Lsl(l) => l.receive(max, out),
-            _ => {
-                std::thread::sleep(max);
-                Ok(())
-            }
-        }
-    }
-
-    fn stats(&self) -> SourceStats {
-        match self {
-            Emg::Lsl(l) => l.stats(),
-            _ => SourceStats::default(),
-        }
-    }
-
-    fn sample(&mut self, t: f64, due_ns: u64) -> Next<EmgSample> {
-        let (raw, gap) = match self {
-            Emg::Sim(sim) => {
-                let (operator, generator) = &mut **sim;
-                let (c, f) = Operator::script(t);
-                (
-                    generator.sample(&operator.activations(c, f), &operator.mvc),
-                    false,
-                )
-            }
-            Emg::Replay(cursor) => match cursor.sample(t) {
-                Some(s) => s,
-                None => return Next::End,
-            },
-            Emg::Lsl(_) => return Next::Stale,
-        };
-        Next::Sample {
-            value: EmgSample {
-                raw,
-                ..Default::default()
-            },
-            origin_ns: Some(due_ns),
-            gap,
-        }
-    }
-
-    fn rewind(&mut self) {
-        if let Emg::Replay(cursor) = self {
-            cursor.rewind();
-        }
-    }
-}
-
-impl OpenSource for Emg {
-    const NAME: &'static str = "emg-acquisition";
+    type Sample = EmgSample;
+    type Counters = EmgCounters;
     type Args = Args;
+    type Clock = SimOrReplay<Simulated, Replayed>;
+    type Device = LslSource;
 
-    fn open(args: Args) -> Result<Opened<Self>, Error> {
+    fn open(args: Args) -> Result<Opened<Self::Clock, LslSource>, Error> {
+        let seed = args.stream.seed;
         let (source, describe) = match args.source {
-            Kind::Sim => (
-                Emg::Sim(Box::new((
-                    Operator::new(args.stream.seed),
-                    EmgGenerator::new(args.stream.seed),
-                ))),
-                format!("simulated operator (seed {})", args.stream.seed),
-            ),
+            Kind::Sim => {
+                let sim = Simulated(Box::new((Operator::new(seed), EmgGenerator::new(seed))));
+                let describe = format!("simulated operator (seed {seed})");
+                (Paced::Clock(SimOrReplay::Sim(sim)), describe)
+            }
             Kind::Replay => {
                 let file = args.stream.replay.file()?;
                 let table =
                     teleimp_replay::open(file, &teleimp_replay::EMG, &EMG, |s: &EmgSample| s.raw)?;
                 let describe = format!("replaying {}", table.summary());
-                (Emg::Replay(Cursor::new(table)), describe)
+                let replay = SimOrReplay::Replay(Replayed(Cursor::new(table)));
+                (Paced::Clock(replay), describe)
             }
             Kind::Lsl => {
                 let source = LslSource::open(&args.lsl)?;
@@ -153,7 +119,7 @@ impl OpenSource for Emg {
                     );
                 }
                 let describe = source.describe.clone();
-                (Emg::Lsl(Box::new(source)), describe)
+                (Paced::Device(source), describe)
             }
         };
         Ok(Opened {

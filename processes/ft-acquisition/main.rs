@@ -14,7 +14,8 @@ use ipc_types::services::{ServiceSpec, FT};
 use ipc_types::{FtCounters, Wrench};
 use netft::{Netft, NetftArgs};
 use teleimp_nodes::acquisition::{
-    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+    Acquisition, ClockPaced, ClockStart, Next, NoDevice, Opened, Paced, SimAndReplay, SourceStats,
+    Stream,
 };
 use teleimp_replay::{ft, Cursor};
 use teleimp_runtime::node::{self, Error};
@@ -50,10 +51,15 @@ enum Ft {
     Netft(NetftArgs, Option<Box<Netft>>),
 }
 
-impl Source for Ft {
+impl ClockPaced for Ft {
     type Sample = Wrench;
-    type Counters = FtCounters;
-    const SERVICE: &'static ServiceSpec = &FT;
+
+    fn start(&mut self, ctx: &Context) -> Result<(), Error> {
+        if let Ft::Netft(args, client @ None) = self {
+            *client = Some(Box::new(Netft::open(args, &ctx.name)?));
+        }
+        Ok(())
+    }
 
     fn clock_start(&self) -> ClockStart {
         match self {
@@ -104,11 +110,19 @@ impl Source for Ft {
     }
 }
 
-impl OpenSource for Ft {
-    const NAME: &'static str = "ft-acquisition";
-    type Args = Args;
+/// The wrist's force/torque readings at 200 Hz.
+struct FtStream;
 
-    fn open(args: Args) -> Result<Opened<Self>, Error> {
+impl Stream for FtStream {
+    const NAME: &'static str = "ft-acquisition";
+    const SERVICE: &'static ServiceSpec = &FT;
+    type Sample = Wrench;
+    type Counters = FtCounters;
+    type Args = Args;
+    type Clock = Ft;
+    type Device = NoDevice<Wrench>;
+
+    fn open(args: Args) -> Result<Opened<Ft, NoDevice<Wrench>>, Error> {
         let (source, describe) = match args.source {
             Kind::Sim => (
                 Ft::Sim(Box::new(HandForce::new(args.stream.seed))),
@@ -126,22 +140,15 @@ impl OpenSource for Ft {
                 .map(|()| (Ft::Netft(args.netft, None), "Net F/T client".into()))?,
         };
         Ok(Opened {
-            source,
+            source: Paced::Clock(source),
             describe,
             repeat: args.stream.replay.repeat,
         })
     }
-
-    fn start(&mut self, ctx: &Context) -> Result<(), Error> {
-        if let Ft::Netft(args, client @ None) = self {
-            *client = Some(Box::new(Netft::open(args, &ctx.name)?));
-        }
-        Ok(())
-    }
 }
 
 fn main() -> std::process::ExitCode {
-    node::run::<Acquisition<Ft>>(
+    node::run::<Acquisition<FtStream>>(
         "ft-acquisition: force/torque of the wrist sensor at 200 Hz on sensors/ft",
     )
 }

@@ -16,18 +16,15 @@ mod natnet;
 
 use std::path::PathBuf;
 
-use std::time::Duration;
-
 use ipc_types::services::{ServiceSpec, MOCAP};
 use ipc_types::{MocapCounters, MocapFrame};
-use natnet::{Natnet, NatnetArgs};
+use natnet::{NatnetArgs, NatnetSource};
 use teleimp_nodes::acquisition::{
-    Acquisition, ClockStart, Next, OpenSource, Opened, SimAndReplay, Source, SourceStats,
+    self, Acquisition, Opened, Paced, SimAndReplay, SimOrReplay, Stream,
 };
 use teleimp_replay::{mocap, Cursor};
 use teleimp_runtime::config;
 use teleimp_runtime::node::{self, Error};
-use teleimp_runtime::Context;
 use teleimp_sim::arm::{ArmConfig, ArmTask, MocapGenerator};
 use teleimp_sim::Scenario;
 
@@ -59,78 +56,44 @@ enum Kind {
     Natnet,
 }
 
-/// The frames' source.
-enum Mocap {
-    Sim(Box<MocapGenerator>),
-    Replay(Cursor<14>),
-    /// The server's flags, and its client once the graph is joined.
-    Natnet(Box<NatnetArgs>, Option<Box<Natnet>>),
+/// The simulated operator's arm.
+struct Simulated(Box<MocapGenerator>);
+
+impl acquisition::Simulated for Simulated {
+    type Sample = MocapFrame;
+    fn at(&mut self, t: f64) -> MocapFrame {
+        let a = self.0.frame(t);
+        mocap::frame_of(a.wrist_pose, a.elbow, a.shoulder)
+    }
 }
 
-impl Source for Mocap {
+/// A recorded stream, the wrist's orientation by slerp.
+struct Replayed(Cursor<14>);
+
+impl acquisition::Replayed for Replayed {
     type Sample = MocapFrame;
-    type Counters = MocapCounters;
+    fn at(&mut self, t: f64) -> Option<(MocapFrame, bool)> {
+        mocap::frame_at(&mut self.0, t)
+    }
+    fn rewind(&mut self) {
+        self.0.rewind();
+    }
+}
+
+struct Mocap;
+
+impl Stream for Mocap {
+    const NAME: &'static str = "mocap-acquisition";
     const SERVICE: &'static ServiceSpec = &MOCAP;
     const UNIT: &'static str = "frames";
-
-    fn clock_start(&self) -> ClockStart {
-        match self {
-            Mocap::Sim(_) => ClockStart::GraphEpoch,
-            Mocap::Replay(_) => ClockStart::Now,
-            Mocap::Natnet(..) => ClockStart::Device,
-        }
-    }
-
-    fn receive(
-        &mut self,
-        max: Duration,
-        out: &mut Vec<(MocapFrame, Option<u64>)>,
-    ) -> Result<(), Error> {
-        match self {
-            Mocap::Natnet(_, Some(n)) => n.receive(max, out)?,
-            _ => std::thread::sleep(max),
-        }
-        Ok(())
-    }
-
-    fn stats(&self) -> SourceStats {
-        match self {
-            Mocap::Natnet(_, Some(n)) => n.stats(),
-            _ => SourceStats::default(),
-        }
-    }
-
-    fn sample(&mut self, t: f64, _: u64) -> Next<MocapFrame> {
-        let (value, gap) = match self {
-            Mocap::Sim(g) => {
-                let a = g.frame(t);
-                (mocap::frame_of(a.wrist_pose, a.elbow, a.shoulder), false)
-            }
-            Mocap::Replay(cursor) => match mocap::frame_at(cursor, t) {
-                Some(f) => f,
-                None => return Next::End,
-            },
-            Mocap::Natnet(..) => return Next::Stale,
-        };
-        Next::Sample {
-            value,
-            origin_ns: None,
-            gap,
-        }
-    }
-
-    fn rewind(&mut self) {
-        if let Mocap::Replay(cursor) = self {
-            cursor.rewind();
-        }
-    }
-}
-
-impl OpenSource for Mocap {
-    const NAME: &'static str = "mocap-acquisition";
+    type Sample = MocapFrame;
+    type Counters = MocapCounters;
     type Args = Args;
+    type Clock = SimOrReplay<Simulated, Replayed>;
+    type Device = NatnetSource;
 
-    fn open(args: Args) -> Result<Opened<Self>, Error> {
+    fn open(args: Args) -> Result<Opened<Self::Clock, NatnetSource>, Error> {
+        let seed = args.stream.seed;
         let (source, describe) = match args.source {
             Kind::Sim => {
                 let scenario: Scenario = config::load_or_builtin(
@@ -138,19 +101,14 @@ impl OpenSource for Mocap {
                     teleimp_sim::PEG_IN_HOLE_TOML,
                     "configs/scenarios/peg_in_hole.toml",
                 )?;
-                if !(args.start_height > 0.0 && args.start_height < 0.5) {
-                    return Err(format!(
-                        "--start-height {} m: must be within 0..0.5",
-                        args.start_height
-                    )
-                    .into());
+                let h = args.start_height;
+                if !(h > 0.0 && h < 0.5) {
+                    return Err(format!("--start-height {h} m: must be within 0..0.5").into());
                 }
-                let task = ArmTask::for_scenario(&scenario, args.start_height);
-                let generator = MocapGenerator::new(args.stream.seed, ArmConfig::default(), task);
-                (
-                    Mocap::Sim(Box::new(generator)),
-                    format!("simulated arm (seed {})", args.stream.seed),
-                )
+                let task = ArmTask::for_scenario(&scenario, h);
+                let generator = MocapGenerator::new(seed, ArmConfig::default(), task);
+                let sim = SimOrReplay::Sim(Simulated(Box::new(generator)));
+                (Paced::Clock(sim), format!("simulated arm (seed {seed})"))
             }
             Kind::Replay => {
                 let file = args.stream.replay.file()?;
@@ -158,12 +116,12 @@ impl OpenSource for Mocap {
                     teleimp_replay::open(file, &teleimp_replay::MOCAP, &MOCAP, mocap::row_of)?;
                 mocap::check_table(&table)?;
                 let describe = format!("replaying {}", table.summary());
-                (Mocap::Replay(Cursor::new(table)), describe)
+                let replay = SimOrReplay::Replay(Replayed(Cursor::new(table)));
+                (Paced::Clock(replay), describe)
             }
             Kind::Natnet => {
-                Natnet::check(&args.natnet)?;
-                let client = Mocap::Natnet(Box::new(args.natnet), None);
-                (client, "NatNet client".into())
+                let client = NatnetSource::new(args.natnet)?;
+                (Paced::Device(client), "NatNet client".into())
             }
         };
         Ok(Opened {
@@ -171,13 +129,6 @@ impl OpenSource for Mocap {
             describe,
             repeat: args.stream.replay.repeat,
         })
-    }
-
-    fn start(&mut self, ctx: &Context) -> Result<(), Error> {
-        if let Mocap::Natnet(args, client @ None) = self {
-            *client = Some(Box::new(Natnet::open(args, &ctx.name)?));
-        }
-        Ok(())
     }
 }
 

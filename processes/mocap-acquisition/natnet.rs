@@ -37,7 +37,8 @@ use teleimp_natnet::{
 use teleimp_replay::mocap;
 use teleimp_runtime::config;
 
-use teleimp_nodes::acquisition::SourceStats;
+use teleimp_nodes::acquisition::{DevicePaced, SourceStats};
+use teleimp_runtime::Context;
 
 const REGISTRATION_TOML: &str = include_str!("../../configs/mocap/natnet.toml");
 
@@ -496,14 +497,49 @@ impl Natnet {
         let v = self.rotation * Vector3::from(p.map(f64::from)) + self.translation;
         [v.x, v.y, v.z]
     }
-
-    pub fn stats(&self) -> SourceStats {
-        self.stats
-    }
 }
 
 impl Drop for Natnet {
     fn drop(&mut self) {
         self.send(&natnet::disconnect(), "disconnect");
+    }
+}
+
+/// The NatNet client as the stream's source: its flags, checked before the process joins
+/// the graph, and the client, opened once it has.
+pub struct NatnetSource {
+    args: NatnetArgs,
+    client: Option<Natnet>,
+}
+
+impl NatnetSource {
+    pub fn new(args: NatnetArgs) -> Result<Self, Box<dyn std::error::Error>> {
+        Natnet::check(&args)?;
+        Ok(Self { args, client: None })
+    }
+}
+
+impl DevicePaced for NatnetSource {
+    type Sample = MocapFrame;
+
+    fn start(&mut self, ctx: &Context) -> Result<(), Box<dyn std::error::Error>> {
+        self.client = Some(Natnet::open(&self.args, &ctx.name)?);
+        Ok(())
+    }
+
+    fn receive(
+        &mut self,
+        max: Duration,
+        out: &mut Vec<(MocapFrame, Option<u64>)>,
+    ) -> Result<(), Box<dyn std::error::Error>> {
+        match &mut self.client {
+            Some(n) => n.receive(max, out)?,
+            None => std::thread::sleep(max),
+        }
+        Ok(())
+    }
+
+    fn stats(&self) -> SourceStats {
+        self.client.as_ref().map(|n| n.stats).unwrap_or_default()
     }
 }
