@@ -45,7 +45,7 @@ impl Inputs for CmsCds {
             estimates: ctx.polled(&STIFFNESS)?,
             commands: ctx.polled(&ROBOT_COMMAND)?,
         };
-        Ok((inputs, CmsCdsSolver::new(cfg)?))
+        Ok((inputs, CmsCdsSolver::new(cfg)))
     }
 
     /// The newest estimate, if it is usable (else none came this tick), through the hold;

@@ -137,7 +137,7 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     // for the lag of its feedback K_ps behind min-effort's motion (1.6 % here; fitted as if
     // the self-motion were executed, 38 %).
     let cfg = teleimp_control::solver_config::CmsCdsConfig::default();
-    let (k_h, weights) = (cfg.k_h().unwrap(), cfg.params().weights);
+    let (k_h, weights) = (cfg.k_h(), cfg.params().weights);
     let model = teleimp_robot_model::lwr4plus();
     let mut off_fit: Vec<f64> = vec![];
     for (origin, k_cms, k_c) in &cms_steps {

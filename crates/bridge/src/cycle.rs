@@ -558,7 +558,7 @@ mod tests {
             ..Default::default()
         };
         let estimate = StiffnessEstimate {
-            k_h: core::array::from_fn(|i| 2.0 * cfg.cartesian.default_k_h[i / 6][i % 6]),
+            k_h: core::array::from_fn(|i| 2.0 * cfg.cartesian.default_k_h.row_major()[i]),
             ..Default::default()
         };
         // The baseline's pull back to the held pose, with the default K_h and twice it.

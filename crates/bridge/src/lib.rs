@@ -26,7 +26,7 @@ use ipc_types::{
 };
 use nalgebra::{Isometry3, Matrix6, Vector3};
 use serde::Deserialize;
-use teleimp_config::{Invalid, Peer, Validate};
+use teleimp_config::{Invalid, JointStiffness, Peer, Spd6, Validate};
 use teleimp_control::baseline::cartesian_stiffness_torque;
 use teleimp_control::stiffness::spd_6x6;
 use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
@@ -133,7 +133,7 @@ pub struct Config {
     pub position_margin_rad: f64,
     pub control_mode: Mode,
     /// Joint impedance: stiffness (Nm/rad) and damping ratios sent with every command.
-    pub joint_stiffness: [f64; 7],
+    pub joint_stiffness: JointStiffness,
     pub joint_damping: [f64; 7],
     /// Cartesian impedance: stiffness (N/m x3, Nm/rad x3) and damping ratios.
     pub cart_stiffness: [f64; 6],
@@ -153,7 +153,7 @@ pub struct Config {
 #[serde(deny_unknown_fields, default)]
 pub struct CartesianConfig {
     /// K_h while no estimator publishes: 6x6 rows, symmetric positive definite.
-    pub default_k_h: [[f64; 6]; 6],
+    pub default_k_h: Spd6,
     /// Damping ratio of the Cartesian damping.
     pub damping_ratio: f64,
     /// What is on the flange (as robot-sim's).
@@ -183,7 +183,7 @@ impl Default for Config {
             deadline_budget_us: 400,
             position_margin_rad: 0.01,
             control_mode: Mode::Position,
-            joint_stiffness: [1000.0; 7],
+            joint_stiffness: JointStiffness::new([1000.0; 7]).expect("within the LWR's range"),
             joint_damping: [0.7; 7],
             cart_stiffness: [2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0],
             cart_damping: [0.7; 6],
@@ -199,7 +199,8 @@ impl Default for Config {
 impl Default for CartesianConfig {
     fn default() -> Self {
         Self {
-            default_k_h: teleimp_control::stiffness::DEFAULT_K_H,
+            default_k_h: Spd6::new(teleimp_control::stiffness::DEFAULT_K_H)
+                .expect("the built-in K_h is SPD"),
             damping_ratio: 0.7,
             payload: PayloadConfig::default(),
         }
@@ -231,14 +232,6 @@ impl Validate for Config {
             return Err(Invalid::new(
                 "position_margin_rad",
                 "must be within 0..0.5 rad",
-            ));
-        }
-        if let Some(i) =
-            (0..7).find(|&i| !(0.0..=limits::JOINT_STIFFNESS).contains(&self.joint_stiffness[i]))
-        {
-            return Err(Invalid::new(
-                format!("joint_stiffness[{i}]"),
-                format!("must be within 0..={} Nm/rad", limits::JOINT_STIFFNESS),
             ));
         }
         if let Some(i) = (0..6).find(|&i| {
@@ -311,12 +304,6 @@ impl Validate for SwitchConfig {
 
 impl Validate for CartesianConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        if self.k_h().is_none() {
-            return Err(Invalid::new(
-                "default_k_h",
-                "is not symmetric positive definite",
-            ));
-        }
         if !(self.damping_ratio.is_finite() && (0.0..=2.0).contains(&self.damping_ratio)) {
             return Err(Invalid::new("damping_ratio", "must be within 0..=2"));
         }
@@ -328,9 +315,9 @@ impl Validate for CartesianConfig {
 }
 
 impl CartesianConfig {
-    /// The configured K_h, if symmetric positive definite.
-    pub fn k_h(&self) -> Option<Matrix6<f64>> {
-        spd_6x6(self.default_k_h.as_flattened().try_into().ok()?)
+    /// The configured K_h.
+    pub fn k_h(&self) -> Matrix6<f64> {
+        teleimp_control::stiffness::matrix(&self.default_k_h)
     }
 }
 
@@ -434,12 +421,7 @@ impl Remote {
             .payload
             .payload()
             .map_err(|r| Invalid::new("cartesian.payload", r))?;
-        let k_h = cfg.cartesian.k_h().ok_or_else(|| {
-            Invalid::new(
-                "cartesian.default_k_h",
-                "is not symmetric positive definite",
-            )
-        })?;
+        let k_h = cfg.cartesian.k_h();
         Ok(Self {
             mode: cfg.control_mode.fri(),
             switch: SoftSwitch::new(SwitchParams {
@@ -457,7 +439,7 @@ impl Remote {
             x_hold: None,
             last_ft: None,
             last_q: None,
-            last_stiffness: cfg.joint_stiffness,
+            last_stiffness: cfg.joint_stiffness.get(),
             last_cart: None,
             engagement: Engagement::new(cfg.start == Start::Engaged),
             send_seq: 0,
@@ -605,16 +587,16 @@ impl Remote {
                 if k.is_finite() {
                     k.clamp(0.0, limits::JOINT_STIFFNESS)
                 } else {
-                    self.cfg.joint_stiffness[i]
+                    self.cfg.joint_stiffness.get()[i]
                 }
             }),
             _ if cartesian => [0.0; 7],
-            _ => self.cfg.joint_stiffness,
+            _ => self.cfg.joint_stiffness.get(),
         };
         // Engaged or ramping: blended from the configured stiffness; held while the answer
         // mirrors in command mode (drives off, another mode), so nothing steps on return.
         let stiffness = if commanding {
-            blend7(&self.cfg.joint_stiffness, &k_solvers, share)
+            blend7(&self.cfg.joint_stiffness.get(), &k_solvers, share)
         } else if in_command {
             self.last_stiffness
         } else if cartesian {

@@ -64,14 +64,20 @@ fn validation_names_the_key() {
     c.switch.cutoff_hz = 600.0;
     assert_eq!(refused(c), "switch.cutoff_hz");
     let mut c = Config::default();
-    c.cartesian.default_k_h[0][1] = 5.0;
-    assert_eq!(refused(c), "cartesian.default_k_h");
-    let mut c = Config::default();
     c.cartesian.payload.mass = 20.0;
     assert_eq!(refused(c), "cartesian.payload");
-    let mut c = Config::default();
-    c.joint_stiffness[3] = -1.0;
-    assert_eq!(refused(c), "joint_stiffness[3]");
+    // Refused when read, by their types: an asymmetric K_h, a negative joint stiffness.
+    let read = |text: &str| {
+        let origin = std::path::Path::new("fri-bridge.toml");
+        let e = teleimp_config::parse::<Config>(text, origin).unwrap_err();
+        e.to_string()
+    };
+    let e = read("joint_stiffness = [1000, 1000, 1000, -1, 1000, 1000, 1000]\n");
+    assert!(e.contains("joint_stiffness") && e.contains("joint 4"), "{e}");
+    let rows = "[[500, 5, 0, 0, 0, 0], [0, 500, 0, 0, 0, 0], [0, 0, 500, 0, 0, 0], \
+                [0, 0, 0, 20, 0, 0], [0, 0, 0, 0, 20, 0], [0, 0, 0, 0, 0, 20]]";
+    let e = read(&format!("[cartesian]\ndefault_k_h = {rows}\n"));
+    assert!(e.contains("default_k_h") && e.contains("symmetric"), "{e}");
     let c = Config {
         controller: Controller::Cartesian,
         ..Default::default()
@@ -540,7 +546,7 @@ fn a_non_finite_optional_field_is_flagged_and_kept_out_of_robot_state() {
 fn a_disengaged_remote_mirrors_then_ramps_to_the_solvers_without_a_step() {
     let cfg = Config {
         start: Start::Disengaged,
-        joint_stiffness: [1000.0; 7],
+        joint_stiffness: teleimp_config::JointStiffness::new([1000.0; 7]).unwrap(),
         ..joint_impedance()
     };
     let mut remote = Remote::new(cfg).unwrap();

@@ -8,12 +8,17 @@
 //! [`read_text`], which refuses a file larger than the cap of its kind ([`CONFIG_CAP`])
 //! unread.
 //!
+//! Values that are checked the same wherever they appear are types ([`Spd6`],
+//! [`JointStiffness`]): checked when read, never again.
+//!
 //! Not for where files live or which process reads which: the processes and the CLI decide.
 //! Depends on serde and toml only, so the pure crates can validate their own parameters.
 
 mod peer;
+mod types;
 
 pub use peer::Peer;
+pub use types::{JointStiffness, OutOfRange, Spd6, SpdError};
 
 use serde::de::DeserializeOwned;
 use std::fmt;

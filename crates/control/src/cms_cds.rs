@@ -53,7 +53,7 @@ impl Default for CmsCdsParams {
 }
 
 /// The robot's highest joint stiffness, Nm/rad (KUKA LWR 4+: 5000).
-const JOINT_STIFFNESS_MAX: f64 = 5000.0;
+const JOINT_STIFFNESS_MAX: f64 = teleimp_config::JointStiffness::MAX;
 
 /// What the controller keeps between steps.
 #[derive(Debug, Clone, Copy, PartialEq)]

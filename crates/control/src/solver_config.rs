@@ -3,13 +3,12 @@
 //! [`CmsCdsParams`] for a model.
 
 use serde::Deserialize;
-use teleimp_config::{Invalid, Validate};
+use teleimp_config::{Invalid, JointStiffness, Spd6, Validate};
 use teleimp_robot_model::PayloadConfig;
 
 use crate::cms_cds::CmsCdsParams;
 use crate::min_effort::MinEffortParams;
 use crate::reference::ReferenceConfig;
-use crate::stiffness::spd_6x6 as spd;
 use crate::M6;
 
 /// The keys both solvers have: what is on the flange, the reference, the control period.
@@ -102,7 +101,7 @@ pub struct CmsCdsConfig {
     pub k_min: f64,
     pub k_max: f64,
     /// The human stiffness used while no estimator publishes: 6x6 rows, SPD.
-    pub default_k_h: [[f64; 6]; 6],
+    pub default_k_h: Spd6,
     pub payload: PayloadConfig,
     pub dt: f64,
     /// The operator's wrist (sensors/mocap) -> desired flange pose.
@@ -111,11 +110,11 @@ pub struct CmsCdsConfig {
     /// goes to hold_k_h (the safe stiffness, 6x6 rows, SPD), blended over
     /// hold_blend_s, and back over resume_blend_s when estimates come again; ms and s.
     pub stiffness_hold_after_ms: f64,
-    pub hold_k_h: [[f64; 6]; 6],
+    pub hold_k_h: Spd6,
     /// The joint stiffness sent while held (blended in and out with K_h), Nm/rad: k_cms
     /// follows K_h only as fast as CDS allows, too slowly to stop a robot that was moving
     /// softly within a millimetre. Stiffer on joints 1-4, which carry the flange's position.
-    pub hold_joint_stiffness: [f64; 7],
+    pub hold_joint_stiffness: JointStiffness,
     pub hold_blend_s: f64,
     pub resume_blend_s: f64,
 }
@@ -128,13 +127,16 @@ impl Default for CmsCdsConfig {
             k_ps: 20.0,
             k_min: 10.0,
             k_max: teleimp_fri::limits::JOINT_STIFFNESS,
-            default_k_h: crate::stiffness::DEFAULT_K_H,
+            default_k_h: Spd6::new(crate::stiffness::DEFAULT_K_H).expect("the built-in K_h is SPD"),
             payload: PayloadConfig::default(),
             dt: 0.001,
             reference: ReferenceConfig::default(),
             stiffness_hold_after_ms: 100.0,
-            hold_k_h: crate::stiffness::HOLD_K_H,
-            hold_joint_stiffness: [3000.0, 3000.0, 3000.0, 3000.0, 1000.0, 1000.0, 1000.0],
+            hold_k_h: Spd6::new(crate::stiffness::HOLD_K_H).expect("the built-in hold K_h is SPD"),
+            hold_joint_stiffness: JointStiffness::new([
+                3000.0, 3000.0, 3000.0, 3000.0, 1000.0, 1000.0, 1000.0,
+            ])
+            .expect("within the LWR's range"),
             hold_blend_s: 0.004,
             resume_blend_s: 0.5,
         }
@@ -151,37 +153,13 @@ impl Validate for CmsCdsConfig {
         }
         let k_limit = teleimp_fri::limits::JOINT_STIFFNESS;
         if !(self.k_min > 0.0 && self.k_min < self.k_max && self.k_max <= k_limit) {
-            return Err(Invalid::new(
-                "k_min",
-                "need 0 < k_min < k_max <= 5000 Nm/rad",
-            ));
-        }
-        if self.k_h().is_none() {
-            return Err(Invalid::new(
-                "default_k_h",
-                "must be symmetric positive definite",
-            ));
+            let reason = format!("need 0 < k_min < k_max <= {k_limit} Nm/rad");
+            return Err(Invalid::new("k_min", reason));
         }
         if !(self.stiffness_hold_after_ms >= 1.0 && self.stiffness_hold_after_ms <= 60_000.0) {
             return Err(Invalid::new(
                 "stiffness_hold_after_ms",
                 "must be within 1..=60000 ms",
-            ));
-        }
-        if self.hold_stiffness().is_none() {
-            return Err(Invalid::new(
-                "hold_k_h",
-                "must be symmetric positive definite",
-            ));
-        }
-        if !self
-            .hold_joint_stiffness
-            .iter()
-            .all(|k| (0.0..=teleimp_fri::limits::JOINT_STIFFNESS).contains(k))
-        {
-            return Err(Invalid::new(
-                "hold_joint_stiffness",
-                "each must be within 0..=5000 Nm/rad",
             ));
         }
         for (key, v) in [
@@ -197,14 +175,14 @@ impl Validate for CmsCdsConfig {
 }
 
 impl CmsCdsConfig {
-    /// The configured K_h, if symmetric positive definite.
-    pub fn k_h(&self) -> Option<M6> {
-        spd(self.default_k_h.as_flattened().try_into().ok()?)
+    /// The configured K_h.
+    pub fn k_h(&self) -> M6 {
+        crate::stiffness::matrix(&self.default_k_h)
     }
 
-    /// The safe stiffness held while estimates stop, if symmetric positive definite.
-    pub fn hold_stiffness(&self) -> Option<M6> {
-        spd(self.hold_k_h.as_flattened().try_into().ok()?)
+    /// The safe stiffness held while estimates stop.
+    pub fn hold_stiffness(&self) -> M6 {
+        crate::stiffness::matrix(&self.hold_k_h)
     }
 
     /// The step's parameters.
@@ -283,6 +261,6 @@ mod tests {
             assert_eq!(e.key, key, "{text}");
             std::fs::remove_file(&p).unwrap();
         }
-        assert!(spd(&[f64::NAN; 36]).is_none());
+        assert!(crate::stiffness::spd_6x6(&[f64::NAN; 36]).is_none());
     }
 }

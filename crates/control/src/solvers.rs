@@ -78,16 +78,10 @@ pub struct CmsCdsSolver {
 }
 
 impl CmsCdsSolver {
-    /// From a validated configuration ([`crate::solver_config::CmsCdsConfig`] checks that
-    /// both stiffnesses are symmetric positive definite).
-    pub fn new(cfg: &CmsCdsConfig) -> Result<Self, &'static str> {
-        let start = cfg
-            .k_h()
-            .ok_or("default_k_h is not symmetric positive definite")?;
-        let safe = cfg
-            .hold_stiffness()
-            .ok_or("hold_k_h is not symmetric positive definite")?;
-        Ok(Self {
+    /// From a configuration (its stiffnesses were checked when it was read).
+    pub fn new(cfg: &CmsCdsConfig) -> Self {
+        let (start, safe) = (cfg.k_h(), cfg.hold_stiffness());
+        Self {
             variant: cfg.variant,
             task: Task::Full,
             params: cfg.params(),
@@ -102,9 +96,9 @@ impl CmsCdsSolver {
                 (cfg.hold_blend_s * 1e9) as u64,
                 (cfg.resume_blend_s * 1e9) as u64,
             ),
-            hold_joint_stiffness: cfg.hold_joint_stiffness,
+            hold_joint_stiffness: cfg.hold_joint_stiffness.get(),
             state: None,
-        })
+        }
     }
 
     /// This state's other inputs, at `now_ns`: the estimate that came since the last (if

@@ -86,9 +86,14 @@ const fn diagonal_k_h(translational: f64, rotational: f64) -> [[f64; 6]; 6] {
 /// A 6x6 stiffness from outside (a sample, a file), row-major, if it is usable: finite,
 /// symmetric and positive definite.
 pub fn spd_6x6(k: &[f64; 36]) -> Option<Matrix6<f64>> {
-    let m = Matrix6::from_row_slice(k);
-    let symmetric = (m - m.transpose()).amax() <= 1e-6 * m.amax().max(1.0);
-    (m.iter().all(|v| v.is_finite()) && symmetric && m.cholesky().is_some()).then_some(m)
+    teleimp_config::Spd6::from_row_major(k)
+        .ok()
+        .map(|k| matrix(&k))
+}
+
+/// A checked 6x6 stiffness as a matrix.
+pub fn matrix(k: &teleimp_config::Spd6) -> Matrix6<f64> {
+    Matrix6::from_row_slice(k.row_major())
 }
 
 /// Frobenius norm of K_desired - K_realised after block weighting.

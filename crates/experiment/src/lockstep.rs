@@ -158,7 +158,11 @@ impl LockStep {
         };
         cfg.switch.f_0 = c.f_0;
         cfg.switch.f_c = c.f_c;
-        cfg.cartesian.default_k_h = c.k_h;
+        cfg.cartesian.default_k_h =
+            teleimp_config::Spd6::new(c.k_h).map_err(|e| Error::Choice {
+                key: "k_h".into(),
+                why: e.to_string(),
+            })?;
         cfg.cartesian.payload = PayloadConfig {
             mass: p.mass,
             com: p.com.into(),
@@ -184,11 +188,7 @@ impl LockStep {
             task,
         };
         min_effort.params.w = c.w(&model);
-        let mut cms_cds =
-            CmsCdsSolver::new(&CmsCdsConfig::default()).map_err(|why| Error::Choice {
-                key: "cms-cds-solver".into(),
-                why: why.into(),
-            })?;
+        let mut cms_cds = CmsCdsSolver::new(&CmsCdsConfig::default());
         cms_cds.variant = match commanded {
             Commanded::CmsOnly => Variant::CmsOnly,
             _ => Variant::CmsCds,

@@ -32,8 +32,9 @@ pub fn within_position(i: usize, q: f64) -> bool {
     q.is_finite() && q.abs() <= POSITION[i]
 }
 
-/// Highest joint stiffness the controller accepts, Nm/rad.
-pub const JOINT_STIFFNESS: f64 = 5000.0;
+/// Highest joint stiffness the controller accepts, Nm/rad (the configuration's
+/// `JointStiffness` is checked against the same number).
+pub const JOINT_STIFFNESS: f64 = teleimp_config::JointStiffness::MAX;
 /// Highest Cartesian stiffness accepted: translational N/m, rotational Nm/rad.
 pub const CART_STIFFNESS_LIN: f64 = 5000.0;
 pub const CART_STIFFNESS_ROT: f64 = 300.0;

@@ -182,7 +182,7 @@ pub fn cms_cds(
     rec: &Recorded,
 ) -> Result<Report, Error> {
     let model = model(&cfg.payload)?;
-    let solver = CmsCdsSolver::new(cfg).map_err(|e| Error::Config("cms-cds".into(), e.into()))?;
+    let solver = CmsCdsSolver::new(cfg);
     let shell = SolverShell::new(model, solver, shell_config(&cfg.reference, cfg.dt)?);
     let feed = |s: &mut CmsCdsSolver, now: u64, used: &InputsUsed, ix: &Index| {
         let e = ix.estimates.get(&used.estimate_stamp_ns);

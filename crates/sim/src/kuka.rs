@@ -23,7 +23,7 @@ use nalgebra::{
     Isometry3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3, Vector6,
 };
 use serde::Deserialize;
-use teleimp_config::{Invalid, Validate};
+use teleimp_config::{Invalid, JointStiffness, Validate};
 use teleimp_fri::robot::{required_flags, Answer, QualityThresholds, RobotSession, Transition};
 use teleimp_fri::{flags, Command, ControlMode, Measurement, Quality, State};
 
@@ -39,7 +39,7 @@ type V7 = SVector<f64, 7>;
 #[serde(deny_unknown_fields, default)]
 pub struct KrlDefaults {
     /// Nm/rad.
-    pub joint_stiffness: [f64; 7],
+    pub joint_stiffness: JointStiffness,
     pub joint_damping: [f64; 7],
     /// N/m (x, y, z), Nm/rad (about x, y, z).
     pub cart_stiffness: [f64; 6],
@@ -49,7 +49,7 @@ pub struct KrlDefaults {
 impl Default for KrlDefaults {
     fn default() -> Self {
         Self {
-            joint_stiffness: [1000.0; 7],
+            joint_stiffness: JointStiffness::new([1000.0; 7]).expect("within the LWR's range"),
             joint_damping: [0.7; 7],
             cart_stiffness: [2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0],
             cart_damping: [0.7; 6],
@@ -59,13 +59,6 @@ impl Default for KrlDefaults {
 
 impl Validate for KrlDefaults {
     fn validate(&self) -> Result<(), Invalid> {
-        let stiffness = 0.0..=ranges::JOINT_STIFFNESS;
-        if !self.joint_stiffness.iter().all(|v| stiffness.contains(v)) {
-            return Err(Invalid::new(
-                "joint_stiffness",
-                "must be within 0..=5000 Nm/rad",
-            ));
-        }
         let damping = 0.0..=ranges::DAMPING;
         if !self
             .joint_damping
@@ -150,7 +143,7 @@ struct Held {
 impl Held {
     fn krl(krl: &KrlDefaults) -> Self {
         Self {
-            joint_stiffness: krl.joint_stiffness.into(),
+            joint_stiffness: krl.joint_stiffness.get().into(),
             joint_damping: krl.joint_damping.into(),
             tau_add: V7::zeros(),
             cart_stiffness: krl.cart_stiffness.into(),
