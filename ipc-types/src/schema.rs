@@ -117,18 +117,83 @@ macro_rules! described {
     };
 }
 
+/// How a struct's fields fail to tile it ([`check_tiling`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TilingError {
+    /// A field does not start where the previous one ended (padding or reordering).
+    Gap {
+        field: String,
+        offset: usize,
+        expected: usize,
+    },
+    /// A field's size is not its type's.
+    Size {
+        field: String,
+        size: usize,
+        expected: usize,
+    },
+    /// A scalar not at a multiple of its size from the outermost struct's start.
+    Misaligned {
+        field: String,
+        at: usize,
+        align: usize,
+    },
+    /// The fields end before or after the struct.
+    End {
+        name: &'static str,
+        end: usize,
+        size: usize,
+    },
+}
+
+impl core::fmt::Display for TilingError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Gap {
+                field,
+                offset,
+                expected,
+            } => write!(
+                f,
+                "{field} starts at byte {offset} instead of {expected} (padding or reordering)"
+            ),
+            Self::Size {
+                field,
+                size,
+                expected,
+            } => {
+                write!(f, "{field} is {size} bytes, its type says {expected}")
+            }
+            Self::Misaligned { field, at, align } => {
+                write!(f, "{field} at byte {at} is not aligned to {align} bytes")
+            }
+            Self::End { name, end, size } => {
+                write!(
+                    f,
+                    "the fields of {name} end at byte {end}, the struct at {size}"
+                )
+            }
+        }
+    }
+}
+
+impl std::error::Error for TilingError {}
+
 /// Checks that `desc`'s fields tile the struct: each starts where the previous one ended,
 /// the last ends at the struct's size, and every scalar sits at a multiple of its size from
 /// the start of the outermost struct (`base`). Such a struct's bytes are its plain-CDR
 /// (XCDR1) encoding once a 4-byte encapsulation header precedes them (RECORDING.md).
-pub fn check_tiling(desc: &StructDesc, base: usize) -> Result<(), String> {
+pub fn check_tiling(desc: &StructDesc, base: usize) -> Result<(), TilingError> {
     let mut end = 0;
     for f in desc.fields {
+        let field = || format!("{}.{}", desc.name, f.name);
         if f.offset != end {
-            return Err(format!(
-                "{}.{} starts at byte {} instead of {end} (padding or reordering)",
-                desc.name, f.name, f.offset
-            ));
+            let (offset, expected) = (f.offset, end);
+            return Err(TilingError::Gap {
+                field: field(),
+                offset,
+                expected,
+            });
         }
         let (scalar_size, expected) = match f.ty {
             FieldType::Scalar(s) => (s.size(), s.size()),
@@ -139,26 +204,28 @@ pub fn check_tiling(desc: &StructDesc, base: usize) -> Result<(), String> {
             }
         };
         if f.size != expected {
-            return Err(format!(
-                "{}.{} is {} bytes, its type says {expected}",
-                desc.name, f.name, f.size
-            ));
+            return Err(TilingError::Size {
+                field: field(),
+                size: f.size,
+                expected,
+            });
         }
         if !(base + f.offset).is_multiple_of(scalar_size) {
-            return Err(format!(
-                "{}.{} at byte {} is not aligned to {scalar_size} bytes",
-                desc.name,
-                f.name,
-                base + f.offset
-            ));
+            let (at, align) = (base + f.offset, scalar_size);
+            return Err(TilingError::Misaligned {
+                field: field(),
+                at,
+                align,
+            });
         }
         end = f.offset + f.size;
     }
     if end != desc.size {
-        return Err(format!(
-            "the fields of {} end at byte {end}, the struct at {}",
-            desc.name, desc.size
-        ));
+        return Err(TilingError::End {
+            name: desc.name,
+            end,
+            size: desc.size,
+        });
     }
     Ok(())
 }

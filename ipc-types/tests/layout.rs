@@ -199,6 +199,7 @@ fn a_misplaced_field_is_refused() {
     };
     assert!(check_tiling(&gap, 0)
         .unwrap_err()
+        .to_string()
         .contains("Gap.b starts at byte 16"));
     let short = StructDesc {
         name: "Short",
@@ -207,6 +208,7 @@ fn a_misplaced_field_is_refused() {
     };
     assert!(check_tiling(&short, 0)
         .unwrap_err()
+        .to_string()
         .contains("end at byte 8"));
     assert!(check_tiling(
         &StructDesc {
@@ -217,6 +219,7 @@ fn a_misplaced_field_is_refused() {
         4
     )
     .unwrap_err()
+    .to_string()
     .contains("not aligned"));
 }
 

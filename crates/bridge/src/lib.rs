@@ -310,7 +310,7 @@ impl Validate for CartesianConfig {
         self.payload
             .payload()
             .map(|_| ())
-            .map_err(|reason| Invalid::new("payload", reason))
+            .map_err(|reason| Invalid::new("payload", reason.to_string()))
     }
 }
 
@@ -420,7 +420,7 @@ impl Remote {
             .cartesian
             .payload
             .payload()
-            .map_err(|r| Invalid::new("cartesian.payload", r))?;
+            .map_err(|r| Invalid::new("cartesian.payload", r.to_string()))?;
         let k_h = cfg.cartesian.k_h();
         Ok(Self {
             mode: cfg.control_mode.fri(),

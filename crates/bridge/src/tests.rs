@@ -73,7 +73,10 @@ fn validation_names_the_key() {
         e.to_string()
     };
     let e = read("joint_stiffness = [1000, 1000, 1000, -1, 1000, 1000, 1000]\n");
-    assert!(e.contains("joint_stiffness") && e.contains("joint 4"), "{e}");
+    assert!(
+        e.contains("joint_stiffness") && e.contains("joint 4"),
+        "{e}"
+    );
     let rows = "[[500, 5, 0, 0, 0, 0], [0, 500, 0, 0, 0, 0], [0, 0, 500, 0, 0, 0], \
                 [0, 0, 0, 20, 0, 0], [0, 0, 0, 0, 20, 0], [0, 0, 0, 0, 0, 20]]";
     let e = read(&format!("[cartesian]\ndefault_k_h = {rows}\n"));

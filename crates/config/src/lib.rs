@@ -17,7 +17,7 @@
 mod peer;
 mod types;
 
-pub use peer::Peer;
+pub use peer::{Peer, PeerError};
 pub use types::{JointStiffness, OutOfRange, Spd6, SpdError};
 
 use serde::de::DeserializeOwned;

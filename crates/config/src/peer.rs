@@ -41,17 +41,33 @@ impl From<SocketAddr> for Peer {
     }
 }
 
-impl FromStr for Peer {
-    type Err = String;
+/// Text that is neither ADDR:PORT nor ADDR.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PeerError(pub String);
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl fmt::Display for PeerError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = &self.0;
+        write!(
+            f,
+            "'{s}' is neither ADDR:PORT nor ADDR (e.g. 127.0.0.1:49939 or 127.0.0.1)"
+        )
+    }
+}
+
+impl std::error::Error for PeerError {}
+
+impl FromStr for Peer {
+    type Err = PeerError;
+
+    fn from_str(s: &str) -> Result<Self, PeerError> {
         if let Ok(a) = s.parse::<SocketAddr>() {
             return Ok(a.into());
         }
         let bare = s.trim_start_matches('[').trim_end_matches(']');
-        bare.parse::<IpAddr>().map(Self::ip).map_err(|_| {
-            format!("'{s}' is neither ADDR:PORT nor ADDR (e.g. 127.0.0.1:49939 or 127.0.0.1)")
-        })
+        (bare.parse::<IpAddr>())
+            .map(Self::ip)
+            .map_err(|_| PeerError(s.to_string()))
     }
 }
 
@@ -101,7 +117,7 @@ mod tests {
     #[test]
     fn bad_text_is_refused_with_the_forms_it_takes() {
         let e = "localhost:1".parse::<Peer>().unwrap_err();
-        assert!(e.contains("ADDR:PORT nor ADDR"), "{e}");
+        assert!(e.to_string().contains("ADDR:PORT nor ADDR"), "{e}");
         assert!("127.0.0.1:99999".parse::<Peer>().is_err());
     }
 }

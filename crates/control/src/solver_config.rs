@@ -13,7 +13,9 @@ use crate::M6;
 
 /// The keys both solvers have: what is on the flange, the reference, the control period.
 fn common(payload: &PayloadConfig, reference: &ReferenceConfig, dt: f64) -> Result<(), Invalid> {
-    payload.payload().map_err(|e| Invalid::new("payload", e))?;
+    payload
+        .payload()
+        .map_err(|e| Invalid::new("payload", e.to_string()))?;
     reference
         .registration()
         .map_err(|(key, reason)| Invalid::new(key, reason))?;

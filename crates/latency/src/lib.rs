@@ -40,6 +40,24 @@ pub mod baseline {
         ..PING
     };
 
+    /// The ping helper's output held no report, or not one that reads.
+    #[derive(Debug)]
+    pub enum ReportError {
+        Missing(String),
+        Json(String, serde_json::Error),
+    }
+
+    impl std::fmt::Display for ReportError {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            match self {
+                Self::Missing(out) => write!(f, "no report in the ping helper's output: {out:?}"),
+                Self::Json(json, e) => write!(f, "the ping helper's report {json}: {e}"),
+            }
+        }
+    }
+
+    impl std::error::Error for ReportError {}
+
     /// What the ping side reports: its round trips and the pings not answered in 0.9 ms.
     #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
     pub struct Report {
@@ -50,12 +68,12 @@ pub mod baseline {
 
     impl Report {
         /// The report in the helper's output (its exit summary, "NAME: {...}").
-        pub fn parse(out: &str) -> Result<Self, String> {
+        pub fn parse(out: &str) -> Result<Self, ReportError> {
             let json = out
                 .lines()
                 .find_map(|l| l.find('{').map(|i| &l[i..]))
-                .ok_or_else(|| format!("no report in the ping helper's output: {out:?}"))?;
-            serde_json::from_str(json).map_err(|e| format!("the ping helper's report {json}: {e}"))
+                .ok_or_else(|| ReportError::Missing(out.to_string()))?;
+            serde_json::from_str(json).map_err(|e| ReportError::Json(json.to_string(), e))
         }
     }
 }

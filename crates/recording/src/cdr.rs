@@ -3,6 +3,7 @@
 //! (`ipc_types::schema::check_tiling`), so its bytes are its plain CDR (XCDR1)
 //! little-endian encoding: a message is the encapsulation header followed by them.
 
+use crate::FormatError;
 use ipc_types::schema::StructDesc;
 
 /// CDR_LE encapsulation: representation id 0x0001, options 0.
@@ -15,22 +16,14 @@ pub fn frame_into(sample: &[u8], out: &mut Vec<u8>) {
 }
 
 /// The sample bytes of a message of type `desc`, after checking its length and header.
-pub fn unframe<'a>(desc: &StructDesc, message: &'a [u8]) -> Result<&'a [u8], String> {
+pub fn unframe<'a>(desc: &StructDesc, message: &'a [u8]) -> Result<&'a [u8], FormatError> {
     if message.len() != ENCAPSULATION.len() + desc.size {
-        return Err(format!(
-            "a {} message must be {} bytes (4 + {}), this one is {}",
-            desc.name,
-            ENCAPSULATION.len() + desc.size,
-            desc.size,
-            message.len()
-        ));
+        let (name, size, len) = (desc.name, desc.size, message.len());
+        return Err(FormatError::MessageLength { name, size, len });
     }
     if message[..4] != ENCAPSULATION {
-        return Err(format!(
-            "encapsulation header {:02x?} is not CDR little-endian {:02x?}",
-            &message[..4],
-            ENCAPSULATION
-        ));
+        let header = message[..4].try_into().expect("4 bytes");
+        return Err(FormatError::Encapsulation(header));
     }
     Ok(&message[4..])
 }
@@ -63,10 +56,12 @@ mod tests {
         assert_eq!(back, s);
         assert!(unframe(&EmgSample::DESC, &msg[..91])
             .unwrap_err()
+            .to_string()
             .contains("must be 92 bytes"));
         msg[1] = 0; // big-endian
         assert!(unframe(&EmgSample::DESC, &msg)
             .unwrap_err()
+            .to_string()
             .contains("not CDR little-endian"));
     }
 }

@@ -171,3 +171,95 @@ mod tests {
         assert_eq!(os_error_name(p, libc::EACCES), None);
     }
 }
+
+/// What is wrong with a pattern, a channel or a message, before a file is named (a
+/// [`RecordingError`] adds the file and where in it).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FormatError {
+    EmptyPattern,
+    PatternChar {
+        pattern: String,
+        c: char,
+    },
+    /// A message decoded as another type than the one it carries.
+    WrongType {
+        service: String,
+        carries: &'static str,
+        asked: &'static str,
+    },
+    MessageLength {
+        name: &'static str,
+        size: usize,
+        len: usize,
+    },
+    Encapsulation([u8; 4]),
+    NoSchema {
+        topic: String,
+    },
+    Encoding {
+        topic: String,
+        schema: String,
+        message: String,
+    },
+    UnknownSchema {
+        topic: String,
+        schema: String,
+    },
+    OtherLayout {
+        topic: String,
+        schema: String,
+    },
+}
+
+impl fmt::Display for FormatError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use crate::schema::{MESSAGE_ENCODING, SCHEMA_ENCODING};
+        match self {
+            Self::EmptyPattern => write!(f, "an empty service pattern selects nothing"),
+            Self::PatternChar { pattern, c } => write!(
+                f,
+                "service pattern '{pattern}' contains '{c}'; use letters, digits, '/', '_', '-' \
+                 and '*'"
+            ),
+            Self::WrongType {
+                service,
+                carries,
+                asked,
+            } => {
+                write!(f, "'{service}' carries {carries}, not {asked}")
+            }
+            Self::MessageLength { name, size, len } => write!(
+                f,
+                "a {name} message must be {} bytes (4 + {size}), this one is {len}",
+                size + 4
+            ),
+            Self::Encapsulation(h) => write!(
+                f,
+                "encapsulation header {h:02x?} is not CDR little-endian {:02x?}",
+                crate::cdr::ENCAPSULATION
+            ),
+            Self::NoSchema { topic } => write!(f, "channel '{topic}' has no schema"),
+            Self::Encoding {
+                topic,
+                schema,
+                message,
+            } => write!(
+                f,
+                "channel '{topic}' is {schema}/{message}, not {SCHEMA_ENCODING}/{MESSAGE_ENCODING}"
+            ),
+            Self::UnknownSchema { topic, schema } => {
+                write!(
+                    f,
+                    "channel '{topic}': schema '{schema}' is not a teleimp sample type"
+                )
+            }
+            Self::OtherLayout { topic, schema } => write!(
+                f,
+                "channel '{topic}': the recorded definition of {schema} differs from this \
+                 build's (recorded with another layout)"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for FormatError {}

@@ -25,7 +25,7 @@ pub mod schema;
 mod select;
 mod writer;
 
-pub use error::RecordingError;
+pub use error::{FormatError, RecordingError};
 
 /// A metadata record: its name and its entries.
 pub type MetadataRecord = (String, std::collections::BTreeMap<String, String>);

@@ -14,7 +14,7 @@ use ipc_types::Sample;
 use mcap::sans_io::LinearReaderOptions;
 
 use crate::cdr;
-use crate::error::{explain, RecordingError};
+use crate::error::{explain, FormatError, RecordingError};
 use crate::schema::{is_recorded_definition, sample_type, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use crate::select::Selection;
 
@@ -44,14 +44,15 @@ impl RecordedMessage {
     }
 
     /// The sample as `T`, if it is of that type.
-    pub fn decode<T: Sample>(&self) -> Result<T, String> {
+    pub fn decode<T: Sample>(&self) -> Result<T, FormatError> {
         if self.sample.name != T::DESC.name {
-            return Err(format!(
-                "'{}' carries {}, not {}",
-                self.service,
-                self.sample.name,
-                T::DESC.name
-            ));
+            let (service, carries) = (self.service.to_string(), self.sample.name);
+            let asked = T::DESC.name;
+            return Err(FormatError::WrongType {
+                service,
+                carries,
+                asked,
+            });
         }
         Ok(bytemuck::pod_read_unaligned(self.bytes()))
     }
@@ -98,32 +99,40 @@ fn options(len: u64) -> LinearReaderOptions {
         .with_record_length_limit(limit)
 }
 
-fn check_channel(channel: &mcap::Channel, selection: &Selection) -> Result<ChannelCheck, String> {
+fn check_channel(
+    channel: &mcap::Channel,
+    selection: &Selection,
+) -> Result<ChannelCheck, FormatError> {
     if !selection.matches(&channel.topic) {
         return Ok(ChannelCheck::Skipped);
     }
     let topic = &channel.topic;
     let Some(schema) = &channel.schema else {
-        return Err(format!("channel '{topic}' has no schema"));
+        return Err(FormatError::NoSchema {
+            topic: topic.clone(),
+        });
     };
     if schema.encoding != SCHEMA_ENCODING || channel.message_encoding != MESSAGE_ENCODING {
-        return Err(format!(
-            "channel '{topic}' is {}/{}, not {SCHEMA_ENCODING}/{MESSAGE_ENCODING}",
-            schema.encoding, channel.message_encoding
-        ));
+        let (schema, message) = (schema.encoding.clone(), channel.message_encoding.clone());
+        let topic = topic.clone();
+        return Err(FormatError::Encoding {
+            topic,
+            schema,
+            message,
+        });
     }
+    let (t, name) = (topic.clone(), schema.name.clone());
     let Some(desc) = sample_type(&schema.name) else {
-        return Err(format!(
-            "channel '{topic}': schema '{}' is not a teleimp sample type",
-            schema.name
-        ));
+        return Err(FormatError::UnknownSchema {
+            topic: t,
+            schema: name,
+        });
     };
     if !is_recorded_definition(desc, &schema.name, &schema.data) {
-        return Err(format!(
-            "channel '{topic}': the recorded definition of {} differs from this build's \
-             (recorded with another layout)",
-            schema.name
-        ));
+        return Err(FormatError::OtherLayout {
+            topic: t,
+            schema: name,
+        });
     }
     Ok(ChannelCheck::Ok(topic.as_str().into(), desc))
 }
@@ -175,7 +184,7 @@ impl Iterator for Reader {
                         self.channels.insert(m.channel.id, c.clone());
                         c
                     }
-                    Err(reason) => return self.fail(reason),
+                    Err(reason) => return self.fail(reason.to_string()),
                 },
             };
             let ChannelCheck::Ok(service, desc) = check else {
@@ -303,7 +312,7 @@ pub fn read_samples<T: Sample>(
         if &*m.service == service {
             let sample = m
                 .decode::<T>()
-                .map_err(|reason| RecordingError::new(path, reason))?;
+                .map_err(|reason| RecordingError::new(path, reason.to_string()))?;
             out.push((m.log_time, sample));
         }
     }

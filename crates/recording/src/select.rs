@@ -1,5 +1,7 @@
 //! Which services to record or replay: name patterns where `*` stands for any text.
 
+use crate::FormatError;
+
 /// A set of service-name patterns; empty selects every service.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Selection {
@@ -7,19 +9,17 @@ pub struct Selection {
 }
 
 impl Selection {
-    pub fn new(patterns: &[String]) -> Result<Self, String> {
+    pub fn new(patterns: &[String]) -> Result<Self, FormatError> {
         for p in patterns {
             if p.is_empty() {
-                return Err("an empty service pattern selects nothing".into());
+                return Err(FormatError::EmptyPattern);
             }
             if let Some(c) = p
                 .chars()
                 .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '/' | '_' | '-' | '*')))
             {
-                return Err(format!(
-                    "service pattern '{p}' contains '{c}'; use letters, digits, '/', '_', '-' \
-                     and '*'"
-                ));
+                let pattern = p.clone();
+                return Err(FormatError::PatternChar { pattern, c });
             }
         }
         Ok(Self {
@@ -78,6 +78,6 @@ mod tests {
     fn bad_patterns_are_refused() {
         assert!(Selection::new(&["".into()]).is_err());
         let e = Selection::new(&["sensors/emg?".into()]).unwrap_err();
-        assert!(e.contains("'?'"), "{e}");
+        assert!(e.to_string().contains("'?'"), "{e}");
     }
 }

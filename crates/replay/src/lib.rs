@@ -209,6 +209,82 @@ impl std::fmt::Display for CsvError {
 
 impl std::error::Error for CsvError {}
 
+/// Why one line or row is refused ([`CsvError`] adds the file and the line).
+#[derive(Debug, Clone, PartialEq)]
+pub enum RowError {
+    /// The file could not be read (the OS's reason).
+    Read(String),
+    TooLong,
+    NotUtf8,
+    Count {
+        expected: usize,
+        found: usize,
+    },
+    NotNumber {
+        column: usize,
+        name: &'static str,
+        field: String,
+    },
+    NotFinite {
+        column: usize,
+        name: &'static str,
+        field: String,
+    },
+    /// Outside the column's physical range ([`Limit::refuse`] says which).
+    OutOfRange {
+        column: usize,
+        name: &'static str,
+        reason: String,
+    },
+    /// The wrist quaternion of a mocap row is not (close to) unit.
+    QuaternionNorm(f64),
+    /// A mocap row's `valid` is not a marker mask.
+    MarkerMask(f64),
+}
+
+impl std::fmt::Display for RowError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Read(e) => write!(f, "cannot read: {e}"),
+            Self::TooLong => write!(
+                f,
+                "the line is longer than {MAX_LINE_BYTES} bytes: not a row of a CSV file"
+            ),
+            Self::NotUtf8 => write!(f, "not UTF-8 text"),
+            Self::Count { expected, found } => {
+                write!(f, "expected {expected} values, found {found}")
+            }
+            Self::NotNumber {
+                column,
+                name,
+                field,
+            } => {
+                write!(f, "column {column} ({name}): '{field}' is not a number")
+            }
+            Self::NotFinite {
+                column,
+                name,
+                field,
+            } => {
+                write!(f, "column {column} ({name}): {field} is not finite")
+            }
+            Self::OutOfRange {
+                column,
+                name,
+                reason,
+            } => write!(f, "column {column} ({name}): {reason}"),
+            Self::QuaternionNorm(norm) => write!(
+                f,
+                "the wrist quaternion (wrist_qw..wrist_qz) has norm {norm:.3}; a unit quaternion \
+                 is needed"
+            ),
+            Self::MarkerMask(v) => write!(f, "valid = {v} is not a marker mask 0..7"),
+        }
+    }
+}
+
+impl std::error::Error for RowError {}
+
 /// A validated file: N value columns per row, times strictly increasing.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Table<const N: usize> {
@@ -310,7 +386,7 @@ impl<const N: usize, R: BufRead> Rows<N, R> {
 
     /// The next line without its end (`\n` or `\r\n`), read through a bound of
     /// [`MAX_LINE_BYTES`]: None at the end of the file, else the line or why it is refused.
-    fn next_line(&mut self) -> Option<Result<String, String>> {
+    fn next_line(&mut self) -> Option<Result<String, RowError>> {
         use std::io::Read;
         self.buf.clear();
         let n = match (&mut self.reader)
@@ -319,7 +395,7 @@ impl<const N: usize, R: BufRead> Rows<N, R> {
         {
             Ok(0) => return None,
             Ok(n) => n,
-            Err(e) => return Some(Err(format!("cannot read: {e}"))),
+            Err(e) => return Some(Err(RowError::Read(e.to_string()))),
         };
         self.bytes_read += n as u64;
         if self.buf.last() == Some(&b'\n') {
@@ -328,11 +404,9 @@ impl<const N: usize, R: BufRead> Rows<N, R> {
                 self.buf.pop();
             }
         } else if n as u64 > MAX_LINE_BYTES {
-            return Some(Err(format!(
-                "the line is longer than {MAX_LINE_BYTES} bytes: not a row of a CSV file"
-            )));
+            return Some(Err(RowError::TooLong));
         }
-        Some(String::from_utf8(std::mem::take(&mut self.buf)).map_err(|_| "not UTF-8 text".into()))
+        Some(String::from_utf8(std::mem::take(&mut self.buf)).map_err(|_| RowError::NotUtf8))
     }
 
     /// Bytes of the file consumed so far.
@@ -370,7 +444,7 @@ impl<const N: usize, R: BufRead> Iterator for Rows<N, R> {
             let line_no = self.line;
             let line = match line {
                 Ok(l) => l,
-                Err(reason) => return self.refuse(line_no, reason),
+                Err(reason) => return self.refuse(line_no, reason.to_string()),
             };
             let text = line.trim();
             if text.is_empty() || text.starts_with('#') {
@@ -386,7 +460,7 @@ impl<const N: usize, R: BufRead> Iterator for Rows<N, R> {
             }
             let (t, values) = match parse_row::<N>(text, &self.layout) {
                 Ok(r) => r,
-                Err(reason) => return self.refuse(line_no, reason),
+                Err(reason) => return self.refuse(line_no, reason.to_string()),
             };
             if let Some(prev) = self.last_t.filter(|&prev| t <= prev) {
                 let reason = format!("time_s {t} does not increase (previous row: {prev})");
@@ -403,10 +477,13 @@ impl<const N: usize, R: BufRead> Iterator for Rows<N, R> {
 }
 
 /// One data row: time and values, or why the row is refused.
-fn parse_row<const N: usize>(text: &str, layout: &Layout) -> Result<(f64, [f64; N]), String> {
+fn parse_row<const N: usize>(text: &str, layout: &Layout) -> Result<(f64, [f64; N]), RowError> {
     let count = text.split(',').count();
     if count != N + 1 {
-        return Err(format!("expected {} values, found {count}", N + 1));
+        return Err(RowError::Count {
+            expected: N + 1,
+            found: count,
+        });
     }
     let mut values = [0.0; N];
     let mut t = 0.0;
@@ -416,12 +493,19 @@ fn parse_row<const N: usize>(text: &str, layout: &Layout) -> Result<(f64, [f64; 
         } else {
             layout.columns[i - 1]
         };
-        let field = field.trim();
-        let v: f64 = field
-            .parse()
-            .map_err(|_| format!("column {} ({name}): '{field}' is not a number", i + 1))?;
+        let (field, column) = (field.trim(), i + 1);
+        let v: f64 = field.parse().map_err(|_| RowError::NotNumber {
+            column,
+            name,
+            field: field.to_string(),
+        })?;
         if !v.is_finite() {
-            return Err(format!("column {} ({name}): {field} is not finite", i + 1));
+            let field = field.to_string();
+            return Err(RowError::NotFinite {
+                column,
+                name,
+                field,
+            });
         }
         let limit = if i == 0 {
             limits::TIME_S
@@ -429,7 +513,11 @@ fn parse_row<const N: usize>(text: &str, layout: &Layout) -> Result<(f64, [f64; 
             layout.limits[i - 1]
         };
         if let Some(reason) = limit.refuse(v, field) {
-            return Err(format!("column {} ({name}): {reason}", i + 1));
+            return Err(RowError::OutOfRange {
+                column,
+                name,
+                reason,
+            });
         }
         if i == 0 {
             t = v;

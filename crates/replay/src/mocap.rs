@@ -5,31 +5,32 @@
 use ipc_types::{mocap_valid, MocapFrame};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion};
 
-use crate::{Cursor, Table};
+use crate::{CsvError, Cursor, RowError, Table};
 
 /// One row of the MOCAP layout: wrist x y z, qw qx qy qz, elbow x y z, shoulder x y z, valid.
 pub type Row = [f64; 14];
 
 /// Why a row cannot be a frame: its wrist quaternion is not (close to) unit, or `valid` is
 /// not a marker mask.
-pub fn check_row(row: &Row) -> Result<(), String> {
+pub fn check_row(row: &Row) -> Result<(), RowError> {
     let norm = quaternion(row).norm();
     if (norm - 1.0).abs() > 0.1 {
-        return Err(format!(
-            "the wrist quaternion (wrist_qw..wrist_qz) has norm {norm:.3}; a unit quaternion \
-             is needed"
-        ));
+        return Err(RowError::QuaternionNorm(norm));
     }
     if row[13].fract() != 0.0 || !(0.0..=7.0).contains(&row[13]) {
-        return Err(format!("valid = {} is not a marker mask 0..7", row[13]));
+        return Err(RowError::MarkerMask(row[13]));
     }
     Ok(())
 }
 
 /// Checks every row of `table`, naming the file and line of the first bad one.
-pub fn check_table(table: &Table<14>) -> Result<(), String> {
-    for (row, line) in table.rows.iter().zip(&table.lines) {
-        check_row(row).map_err(|reason| format!("{}:{line}: {reason}", table.file.display()))?;
+pub fn check_table(table: &Table<14>) -> Result<(), CsvError> {
+    for (row, &line) in table.rows.iter().zip(&table.lines) {
+        check_row(row).map_err(|reason| CsvError {
+            file: table.file.clone(),
+            line,
+            reason: reason.to_string(),
+        })?;
     }
     Ok(())
 }
@@ -153,12 +154,15 @@ mod tests {
         assert!(check_row(&row(0.0, id, 7.0)).is_ok());
         let mut long = row(0.0, id, 7.0);
         long[3] = 1.5;
-        assert!(check_row(&long).unwrap_err().contains("norm 1.500"));
+        assert!(check_row(&long)
+            .unwrap_err()
+            .to_string()
+            .contains("norm 1.500"));
         assert!(check_row(&row(0.0, id, 8.0)).is_err());
         assert!(check_row(&row(0.0, id, 2.5)).is_err());
         let c = cursor(vec![row(0.0, id, 7.0), row(0.0, id, 9.0)]);
         assert_eq!(
-            check_table(&c.table).unwrap_err(),
+            check_table(&c.table).unwrap_err().to_string(),
             "m.csv:2: valid = 9 is not a marker mask 0..7"
         );
     }

@@ -198,7 +198,7 @@ fn model(
 ) -> Result<teleimp_robot_model::LwrModel, Error> {
     let p = payload
         .payload()
-        .map_err(|e| Error::Config("payload".into(), e))?;
+        .map_err(|e| Error::Config("payload".into(), e.to_string()))?;
     Ok(teleimp_robot_model::lwr4plus_with(p))
 }
 

@@ -25,7 +25,7 @@ mod model;
 mod urdf;
 
 pub use algorithms::*;
-pub use model::{Body, Data, FrameId, Joint, Model, Payload, PayloadConfig};
+pub use model::{Body, Data, FrameId, Joint, Model, Payload, PayloadConfig, PayloadError};
 pub use urdf::{UrdfError, URDF_CAP};
 
 /// The LWR 4+: 7 revolute joints.

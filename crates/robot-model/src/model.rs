@@ -110,17 +110,34 @@ impl Default for PayloadConfig {
     }
 }
 
+/// Why a [`PayloadConfig`] is not a payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PayloadError {
+    /// Not within 0..=10 kg.
+    Mass(f64),
+    /// Not within 1 m of the flange (or not finite).
+    Com([f64; 3]),
+}
+
+impl std::fmt::Display for PayloadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Mass(m) => write!(f, "mass {m} is not within 0..=10 kg"),
+            Self::Com(c) => write!(f, "com {c:?} is not within 1 m of the flange"),
+        }
+    }
+}
+
+impl std::error::Error for PayloadError {}
+
 impl PayloadConfig {
     /// The payload, or why these values are not one (0..=10 kg, within 1 m of the flange).
-    pub fn payload(&self) -> Result<Payload, String> {
+    pub fn payload(&self) -> Result<Payload, PayloadError> {
         if !(0.0..=10.0).contains(&self.mass) {
-            return Err(format!("mass {} is not within 0..=10 kg", self.mass));
+            return Err(PayloadError::Mass(self.mass));
         }
         if !self.com.iter().all(|v| v.is_finite() && v.abs() < 1.0) {
-            return Err(format!(
-                "com {:?} is not within 1 m of the flange",
-                self.com
-            ));
+            return Err(PayloadError::Com(self.com));
         }
         Ok(Payload {
             mass: self.mass,

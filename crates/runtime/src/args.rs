@@ -45,12 +45,22 @@ pub struct ReplayArgs {
     pub repeat: bool,
 }
 
+/// `--source replay` without `--file`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NoReplayFile;
+
+impl std::fmt::Display for NoReplayFile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("--source replay needs --file")
+    }
+}
+
+impl std::error::Error for NoReplayFile {}
+
 impl ReplayArgs {
     /// The file of `--source replay`.
-    pub fn file(&self) -> Result<&std::path::Path, String> {
-        self.file
-            .as_deref()
-            .ok_or_else(|| "--source replay needs --file".to_string())
+    pub fn file(&self) -> Result<&std::path::Path, NoReplayFile> {
+        self.file.as_deref().ok_or(NoReplayFile)
     }
 }
 

@@ -226,7 +226,8 @@ impl Context {
     /// Creates the node `name` in the graph `prefix`, and installs the SIGINT/SIGTERM
     /// handler (iceoryx2's own signal handling is disabled: [`shutdown`] owns the signals).
     pub fn new(name: &str, prefix: &str) -> Result<Self, IceoryxError> {
-        shutdown::install().map_err(IceoryxError)?;
+        shutdown::install()
+            .map_err(|e| IceoryxError(format!("cannot install the SIGINT/SIGTERM handler: {e}")))?;
         Self::without_signal_handler(name, prefix)
     }
 

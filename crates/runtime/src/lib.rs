@@ -37,7 +37,7 @@ pub mod shutdown;
 pub mod udp;
 mod wait;
 
-pub use args::{ProcessArgs, ReplayArgs};
+pub use args::{NoReplayFile, ProcessArgs, ReplayArgs};
 pub use heartbeat::{HeartbeatSender, PERIOD_NS as HEARTBEAT_PERIOD_NS};
 pub use ipc::{
     alive_nodes, cleanup_dead_nodes, iceoryx_config, release_domain, run_waitset, site_config,

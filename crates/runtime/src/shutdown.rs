@@ -9,12 +9,10 @@ static REQUESTED: AtomicBool = AtomicBool::new(false);
 static INSTALL: Once = Once::new();
 
 /// Installs the handler for SIGINT and SIGTERM (idempotent).
-pub fn install() -> Result<(), String> {
+pub fn install() -> Result<(), ctrlc::Error> {
     let mut result = Ok(());
     INSTALL.call_once(|| {
-        if let Err(e) = ctrlc::set_handler(|| REQUESTED.store(true, Ordering::SeqCst)) {
-            result = Err(format!("cannot install the SIGINT/SIGTERM handler: {e}"));
-        }
+        result = ctrlc::set_handler(|| REQUESTED.store(true, Ordering::SeqCst));
     });
     result
 }

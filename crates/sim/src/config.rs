@@ -80,7 +80,7 @@ impl Validate for RobotSimConfig {
         }
         self.payload
             .payload()
-            .map_err(|e| Invalid::new("payload", e))?;
+            .map_err(|e| Invalid::new("payload", e.to_string()))?;
         self.krl.validate().map_err(|e| e.within("krl"))?;
         self.netft.validate().map_err(|e| e.within("netft"))?;
         self.drives.validate().map_err(|e| e.within("drives"))
@@ -95,7 +95,10 @@ impl RobotSimConfig {
 
     /// The controller around the robot at its initial posture in `scenario`; Err if the
     /// payload is not one (see [`Validate`]).
-    pub fn kuka(&self, scenario: Scenario) -> Result<Kuka<PegInHole>, String> {
+    pub fn kuka(
+        &self,
+        scenario: Scenario,
+    ) -> Result<Kuka<PegInHole>, teleimp_robot_model::PayloadError> {
         let model = teleimp_robot_model::lwr4plus_with(self.payload.payload()?);
         let sim = RobotSim::new(
             model,

@@ -251,9 +251,58 @@ pub enum Event {
     /// The remote asked for a clean stop: friStop, friClose after the last echoes.
     Ending,
     /// The command broke a rule: the robot stopped and dropped to monitor mode.
-    Stopped(String),
+    Stopped(LimitStop),
     Invalid(teleimp_fri::FriError),
     Late,
+}
+
+/// The rule a command broke (the controller stops the robot for it).
+#[derive(Debug, Clone, PartialEq)]
+pub enum LimitStop {
+    /// cmdFlags changed in command mode (from, to).
+    FlagsChanged(u32, u32),
+    /// cmdFlags lack what the mode requires (the flags, the mode, what is missing).
+    FlagsMissing(u32, ControlMode, u32),
+    OutsideJointLimits(usize, f64),
+    TooFast(usize),
+    /// A field's entry out of its range (field, index, value, the range's top).
+    OutOfRange(&'static str, usize, f32, f64),
+    TorqueLimit(usize, f32),
+    NotRigid,
+    CartesianStep(f64, f64),
+    AddedWrench,
+}
+
+impl std::fmt::Display for LimitStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Self::FlagsChanged(got, start) => write!(
+                f,
+                "cmdFlags {got:#06x} differ from {start:#06x} of command mode's start: they may \
+                 change only in monitor mode"
+            ),
+            Self::FlagsMissing(got, mode, missing) => {
+                write!(
+                    f,
+                    "cmdFlags {got:#06x} lack {missing:#06x}, required in {mode:?} mode"
+                )
+            }
+            Self::OutsideJointLimits(i, q) => {
+                write!(f, "jntPos[{i}] = {q} outside the joint limits")
+            }
+            Self::TooFast(i) => write!(
+                f,
+                "jntPos[{i}] steps faster than the joint's velocity limit"
+            ),
+            Self::OutOfRange(field, i, v, top) => write!(f, "{field}[{i}] = {v} outside 0..={top}"),
+            Self::TorqueLimit(i, t) => write!(f, "addJntTrq[{i}] = {t} beyond the torque limit"),
+            Self::NotRigid => write!(f, "cartPos is not a rigid transform"),
+            Self::CartesianStep(step, turn) => {
+                write!(f, "cartPos moves {step:.4} m / {turn:.4} rad in one cycle")
+            }
+            Self::AddedWrench => write!(f, "addTcpFT beyond its limits"),
+        }
+    }
 }
 
 pub struct Kuka<E: Environment> {
@@ -533,22 +582,15 @@ impl<E: Environment> Kuka<E> {
 
     /// Checks a command against the rules of the active mode and makes it the set-point;
     /// a field it leaves out keeps its last value.
-    fn apply(&mut self, cmd: &Command) -> Result<(), String> {
+    fn apply(&mut self, cmd: &Command) -> Result<(), LimitStop> {
         let mode = self.session.control_mode();
         if cmd.cmd_flags != self.command_flags {
-            return Err(format!(
-                "cmdFlags {:#06x} differ from {:#06x} of command mode's start: they may change \
-                 only in monitor mode",
-                cmd.cmd_flags, self.command_flags
-            ));
+            return Err(LimitStop::FlagsChanged(cmd.cmd_flags, self.command_flags));
         }
         let need = required_flags(mode);
         if cmd.cmd_flags & need != need {
-            return Err(format!(
-                "cmdFlags {:#06x} lack {:#06x}, required in {mode:?} mode",
-                cmd.cmd_flags,
-                need & !cmd.cmd_flags
-            ));
+            let missing = need & !cmd.cmd_flags;
+            return Err(LimitStop::FlagsMissing(cmd.cmd_flags, mode, missing));
         }
         let has = |flag: u32| cmd.cmd_flags & flag != 0;
         let dt = self.period_s;
@@ -560,12 +602,10 @@ impl<E: Environment> Kuka<E> {
                 for i in 0..7 {
                     let jm = &self.sim.model.joints[i];
                     if q[i] < jm.lower || q[i] > jm.upper {
-                        return Err(format!("jntPos[{i}] = {} outside the joint limits", q[i]));
+                        return Err(LimitStop::OutsideJointLimits(i, q[i]));
                     }
                     if (q[i] - self.q_fri[i]).abs() > jm.velocity * dt * 1.05 {
-                        return Err(format!(
-                            "jntPos[{i}] steps faster than the joint's velocity limit"
-                        ));
+                        return Err(LimitStop::TooFast(i));
                     }
                 }
                 if mode == ControlMode::JntImp {
@@ -573,23 +613,21 @@ impl<E: Environment> Kuka<E> {
                     if let Some(i) = (0..7)
                         .find(|&i| has(flags::JNTSTIFF) && !in_range(k[i], ranges::JOINT_STIFFNESS))
                     {
-                        return Err(format!(
-                            "jntStiffness[{i}] = {} outside 0..={}",
-                            k[i],
-                            ranges::JOINT_STIFFNESS
-                        ));
+                        let top = ranges::JOINT_STIFFNESS;
+                        return Err(LimitStop::OutOfRange("jntStiffness", i, k[i], top));
                     }
                     let d = &cmd.jnt_damping;
                     if let Some(i) =
                         (0..7).find(|&i| has(flags::JNTDAMP) && !in_range(d[i], ranges::DAMPING))
                     {
-                        return Err(format!("jntDamping[{i}] = {} outside 0..=1", d[i]));
+                        let top = ranges::DAMPING;
+                        return Err(LimitStop::OutOfRange("jntDamping", i, d[i], top));
                     }
                     let t = &cmd.add_jnt_trq;
                     if let Some(i) = (0..7).find(|&i| {
                         has(flags::JNTTRQ) && t[i].abs() as f64 > self.sim.model.joints[i].effort
                     }) {
-                        return Err(format!("addJntTrq[{i}] = {} beyond the torque limit", t[i]));
+                        return Err(LimitStop::TorqueLimit(i, t[i]));
                     }
                     let field = |v: &[f32; 7]| V7::from(v.map(f64::from));
                     if has(flags::JNTSTIFF) {
@@ -605,15 +643,13 @@ impl<E: Environment> Kuka<E> {
                 self.q_fri = q;
             }
             ControlMode::CartImp => {
-                let x = from_3x4(&cmd.cart_pos).ok_or("cartPos is not a rigid transform")?;
+                let x = from_3x4(&cmd.cart_pos).ok_or(LimitStop::NotRigid)?;
                 let step = (x.translation.vector - self.x_fri.translation.vector).norm();
                 let turn = (x.rotation * self.x_fri.rotation.inverse()).angle();
                 if step > ranges::CART_SPEED * dt * 1.05
                     || turn > ranges::CART_ANGULAR_SPEED * dt * 1.05
                 {
-                    return Err(format!(
-                        "cartPos moves {step:.4} m / {turn:.4} rad in one cycle"
-                    ));
+                    return Err(LimitStop::CartesianStep(step, turn));
                 }
                 let k = cmd.cart_stiffness;
                 let k_max = |i: usize| {
@@ -626,13 +662,14 @@ impl<E: Environment> Kuka<E> {
                 if let Some(i) =
                     (0..6).find(|&i| has(flags::CARTSTIFF) && !in_range(k[i], k_max(i)))
                 {
-                    return Err(format!("cartStiffness[{i}] = {} out of range", k[i]));
+                    return Err(LimitStop::OutOfRange("cartStiffness", i, k[i], k_max(i)));
                 }
                 let d = cmd.cart_damping;
                 if let Some(i) =
                     (0..6).find(|&i| has(flags::CARTDAMP) && !in_range(d[i], ranges::DAMPING))
                 {
-                    return Err(format!("cartDamping[{i}] = {} outside 0..=1", d[i]));
+                    let top = ranges::DAMPING;
+                    return Err(LimitStop::OutOfRange("cartDamping", i, d[i], top));
                 }
                 if has(flags::TCPFT) {
                     let f_add =
@@ -640,7 +677,7 @@ impl<E: Environment> Kuka<E> {
                     if Vector3::new(f_add[0], f_add[1], f_add[2]).norm() > ranges::ADD_FORCE
                         || Vector3::new(f_add[3], f_add[4], f_add[5]).norm() > ranges::ADD_TORQUE
                     {
-                        return Err("addTcpFT beyond its limits".into());
+                        return Err(LimitStop::AddedWrench);
                     }
                     held.f_add = f_add;
                 }
@@ -995,7 +1032,7 @@ mod tests {
         to_command_mode(&mut k, ControlMode::JntImp, flags::JNTPOS);
         let e = cycle(&mut k, mirror(ControlMode::JntImp)); // adds JNTSTIFF | JNTDAMP
         assert!(
-            matches!(&e, Event::Stopped(why) if why.contains("only in monitor mode")),
+            matches!(&e, Event::Stopped(why) if why.to_string().contains("only in monitor mode")),
             "{e:?}"
         );
         assert_eq!(k.session().state(), State::Monitor);

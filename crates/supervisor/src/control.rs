@@ -62,7 +62,7 @@ impl ControlServer {
                 },
                 command::SWAP => match self.swaps.swap(sup, ports, &req) {
                     Ok(timeline) => reply(true, &timeline),
-                    Err(timeline) => reply(false, &timeline),
+                    Err(failed) => reply(false, &failed.timeline),
                 },
                 command::DOWN => {
                     sup.request_stop("teleimp down");

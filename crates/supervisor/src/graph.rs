@@ -2,6 +2,7 @@
 //! arguments. Everything is checked before the first process starts.
 
 use std::collections::BTreeMap;
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
@@ -180,25 +181,62 @@ fn offset_ports(
     Ok(moved)
 }
 
+/// Why an argument's `${...}` cannot be replaced.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ArgError {
+    Unclosed(String),
+    NotPorts {
+        arg: String,
+        key: String,
+    },
+    NoPort {
+        arg: String,
+        name: String,
+        known: Vec<String>,
+    },
+}
+
+impl fmt::Display for ArgError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Unclosed(arg) => write!(f, "'{arg}': '${{' without its '}}'"),
+            Self::NotPorts { arg, key } => {
+                write!(
+                    f,
+                    "'{arg}': only ${{ports.NAME}} is replaced, not ${{{key}}}"
+                )
+            }
+            Self::NoPort { arg, name, known } => write!(
+                f,
+                "'{arg}': no port '{name}' in [graph.ports] (it has: {})",
+                known.join(", ")
+            ),
+        }
+    }
+}
+
+impl std::error::Error for ArgError {}
+
 /// `arg` with every `${ports.NAME}` replaced by the graph's port NAME.
-fn expand_ports(arg: &str, ports: &BTreeMap<String, u16>) -> Result<String, String> {
+fn expand_ports(arg: &str, ports: &BTreeMap<String, u16>) -> Result<String, ArgError> {
     let (mut out, mut rest) = (String::new(), arg);
     while let Some(at) = rest.find("${") {
         out.push_str(&rest[..at]);
         let tail = &rest[at + 2..];
         let end = tail
             .find('}')
-            .ok_or_else(|| format!("'{arg}': '${{' without its '}}'"))?;
+            .ok_or_else(|| ArgError::Unclosed(arg.into()))?;
         let key = &tail[..end];
         let name = key
             .strip_prefix("ports.")
-            .ok_or_else(|| format!("'{arg}': only ${{ports.NAME}} is replaced, not ${{{key}}}"))?;
-        let port = ports.get(name).ok_or_else(|| {
-            let known: Vec<&str> = ports.keys().map(String::as_str).collect();
-            format!(
-                "'{arg}': no port '{name}' in [graph.ports] (it has: {})",
-                known.join(", ")
-            )
+            .ok_or_else(|| ArgError::NotPorts {
+                arg: arg.into(),
+                key: key.into(),
+            })?;
+        let port = ports.get(name).ok_or_else(|| ArgError::NoPort {
+            arg: arg.into(),
+            name: name.into(),
+            known: ports.keys().cloned().collect(),
         })?;
         out.push_str(&port.to_string());
         rest = &tail[end + 1..];
@@ -263,7 +301,7 @@ fn check(
     for (i, p) in file.process.iter_mut().enumerate() {
         for (j, arg) in p.args.iter_mut().enumerate() {
             *arg = expand_ports(arg, &file.graph.ports)
-                .map_err(|reason| bad(format!("process[{i}].args[{j}]"), reason))?;
+                .map_err(|reason| bad(format!("process[{i}].args[{j}]"), reason.to_string()))?;
         }
     }
     let s = &file.graph;
@@ -390,7 +428,7 @@ fn check(
             ));
         }
         let path = resolve_binary(&p.binary, &dir)
-            .map_err(|reason| bad(format!("process[{i}].binary"), reason))?;
+            .map_err(|reason| bad(format!("process[{i}].binary"), reason.to_string()))?;
         processes.push((p.clone(), path));
     }
     let link = check_link(&file, &dir).map_err(|(key, reason)| bad(key, reason))?;
@@ -461,9 +499,36 @@ fn check_link(file: &GraphFile, dir: &Path) -> Result<Option<crate::link::Link>,
     }
 }
 
+/// A program that cannot be run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BinaryError {
+    NotExecutable(PathBuf),
+    /// Not next to teleimp nor on PATH; the first directory looked in.
+    NotFound {
+        binary: String,
+        searched: Option<String>,
+    },
+}
+
+impl fmt::Display for BinaryError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NotExecutable(p) => write!(f, "'{}' is not an executable file", p.display()),
+            Self::NotFound { binary, searched } => write!(
+                f,
+                "program '{binary}' not found next to teleimp or on PATH (build it with `cargo \
+                 build --release`); searched {}",
+                searched.as_deref().unwrap_or("nothing")
+            ),
+        }
+    }
+}
+
+impl std::error::Error for BinaryError {}
+
 /// Finds a program: a path (with a '/') relative to `dir`; else next to this executable
 /// (where cargo puts every binary of the workspace); else on PATH.
-pub fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, String> {
+pub fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, BinaryError> {
     let is_executable = |p: &Path| {
         use std::os::unix::fs::PermissionsExt;
         p.metadata()
@@ -477,7 +542,7 @@ pub fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, String> {
         return if is_executable(&p) {
             Ok(std::path::absolute(&p).unwrap_or(p))
         } else {
-            Err(format!("'{}' is not an executable file", p.display()))
+            Err(BinaryError::NotExecutable(p))
         };
     }
     let own_dir = std::env::current_exe()
@@ -495,11 +560,10 @@ pub fn resolve_binary(binary: &str, dir: &Path) -> Result<PathBuf, String> {
         }
         searched.push(d.display().to_string());
     }
-    Err(format!(
-        "program '{binary}' not found next to teleimp or on PATH (build it with `cargo build \
-         --release`); searched {}",
-        searched.first().map(String::as_str).unwrap_or("nothing")
-    ))
+    Err(BinaryError::NotFound {
+        binary: binary.to_string(),
+        searched: searched.into_iter().next(),
+    })
 }
 
 #[cfg(test)]
@@ -535,16 +599,20 @@ mod tests {
             .unwrap_err()
             .1
             .contains("also graph.ports.a"));
-        let e = expand_ports("x${ports.nope}", &ports).unwrap_err();
+        let e = expand_ports("x${ports.nope}", &ports)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("no port 'nope'") && e.contains("fri, robot"),
             "{e}"
         );
         assert!(expand_ports("${HOME}", &ports)
             .unwrap_err()
+            .to_string()
             .contains("only ${ports.NAME}"));
         assert!(expand_ports("${ports.fri", &ports)
             .unwrap_err()
+            .to_string()
             .contains("without"));
         let text = "[[process]]\nname = 'a'\nbinary = '/bin/true'\nargs = ['${ports.fri}']\n";
         let e = parse(text).unwrap_err();

@@ -17,32 +17,55 @@ pub const WARM_MATCHES: u64 = 100;
 /// enough for the command to reach both instances before either gets there.
 pub const HANDOVER_MARGIN: u64 = 50;
 
+/// Why a swap is refused before it starts.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refusal {
+    /// The slot is not marked hot_swap in the graph.
+    NotHotSwap(String),
+    /// The slot's process is not running (its health).
+    NotRunning(String, u64),
+    /// The requested tolerance is not within 0..1.
+    Tolerance(f64),
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NotHotSwap(name) => write!(
+                f,
+                "{name} does not support a hot swap (hot_swap = true in the graph); \
+                 `teleimp restart {name}` restarts it"
+            ),
+            Self::NotRunning(name, h) => {
+                write!(f, "{name} is not running (health {})", health::name(*h))
+            }
+            Self::Tolerance(t) => write!(f, "tolerance {t} must be within 0..1"),
+        }
+    }
+}
+
+impl std::error::Error for Refusal {}
+
 /// Why the slot `name` cannot be swapped now, if it cannot.
-pub fn swappable(name: &str, hot_swap: bool, running: bool, health: u64) -> Result<(), String> {
+pub fn swappable(name: &str, hot_swap: bool, running: bool, health: u64) -> Result<(), Refusal> {
     if !hot_swap {
-        return Err(format!(
-            "{name} does not support a hot swap (hot_swap = true in the graph); \
-             `teleimp restart {name}` restarts it"
-        ));
+        return Err(Refusal::NotHotSwap(name.to_string()));
     }
     if !running || health != health::ALIVE {
-        return Err(format!(
-            "{name} is not running (health {})",
-            health::name(health)
-        ));
+        return Err(Refusal::NotRunning(name.to_string(), health));
     }
     Ok(())
 }
 
 /// The tolerance of a request (0: [`DEFAULT_TOLERANCE`]), if it is within 0..1.
-pub fn tolerance(requested: f64) -> Result<f64, String> {
+pub fn tolerance(requested: f64) -> Result<f64, Refusal> {
     let t = if requested > 0.0 {
         requested
     } else {
         DEFAULT_TOLERANCE
     };
     if !(t.is_finite() && t < 1.0) {
-        return Err(format!("tolerance {t} must be within 0..1"));
+        return Err(Refusal::Tolerance(t));
     }
     Ok(t)
 }
@@ -321,11 +344,13 @@ mod tests {
     #[test]
     fn only_a_running_hot_swap_slot_is_swappable() {
         assert!(swappable("e", true, true, health::ALIVE).is_ok());
-        let no = swappable("s", false, true, health::ALIVE).unwrap_err();
+        let no = swappable("s", false, true, health::ALIVE)
+            .unwrap_err()
+            .to_string();
         assert!(no.contains("does not support a hot swap"), "{no}");
         assert!(no.contains("`teleimp restart s`"), "{no}");
         for (running, h) in [(false, health::DEAD), (true, health::STALLED)] {
-            let e = swappable("e", true, running, h).unwrap_err();
+            let e = swappable("e", true, running, h).unwrap_err().to_string();
             assert_eq!(e, format!("e is not running (health {})", health::name(h)));
         }
     }

@@ -51,6 +51,20 @@ const HANDOVER_TIMEOUT: Duration = Duration::from_secs(2);
 /// until that one is out, for at most 100 ms (teleimp_handover::HOLD_MAX).
 const LAST_OLD_TIMEOUT: Duration = Duration::from_millis(500);
 
+/// A swap that failed, with its timeline up to the failure (the last line says why).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SwapFailed {
+    pub timeline: String,
+}
+
+impl std::fmt::Display for SwapFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.timeline)
+    }
+}
+
+impl std::error::Error for SwapFailed {}
+
 /// The hot-swappable processes of the graph, each with its stream, opened once.
 pub struct HotSwaps {
     streams: Vec<(String, Box<dyn Swappable>)>,
@@ -69,13 +83,13 @@ impl HotSwaps {
         Ok(Self { streams })
     }
 
-    /// Runs a SWAP request; the answer is the timeline (also when it failed: `Err`).
+    /// Runs a SWAP request; the answer is the timeline (also when it failed).
     pub fn swap(
         &self,
         sup: &mut Sup,
         ports: &Ports,
         req: &ControlRequest,
-    ) -> Result<String, String> {
+    ) -> Result<String, SwapFailed> {
         let mut tl = Timeline {
             t0: Instant::now(),
             lines: Vec::new(),
@@ -87,7 +101,9 @@ impl HotSwaps {
             Ok(()) => Ok(tl.lines.join("\n")),
             Err(e) => {
                 tl.at(&format!("swap failed: {e}"));
-                Err(tl.lines.join("\n"))
+                Err(SwapFailed {
+                    timeline: tl.lines.join("\n"),
+                })
             }
         }
     }
