@@ -172,7 +172,7 @@ impl Node for Recorder {
     /// Per service the messages, their rate and the losses.
     fn summary(&self) -> String {
         match &self.closed {
-            Some(closed) => closed.table(&self.taps, self.writer.dropped),
+            Some(closed) => self.taps.table(closed, self.writer.dropped),
             None => format!("{} not closed", self.out.display()),
         }
     }

@@ -13,7 +13,7 @@ use teleimp_nodes::tap::{self, SeqGaps, Tap};
 use teleimp_recording::{cdr, Selection};
 use teleimp_runtime::{Context, IceoryxError};
 
-use crate::writer::{Batch, Entry, Writer};
+use crate::writer::{Batch, Closed, Entry, Writer};
 use crate::Error;
 
 /// One recorded service.
@@ -115,6 +115,39 @@ impl Taps {
             }
         }
         Ok(())
+    }
+}
+
+impl Taps {
+    /// The closed recording's files, then per service the messages, their rate and the seq gaps,
+    /// then the losses.
+    pub fn table(&self, closed: &Closed, dropped: u64) -> String {
+        let total: u64 = closed.stats.iter().map(|s| s.messages).sum();
+        let bytes: u64 = (closed.files.iter())
+            .filter_map(|f| std::fs::metadata(f).ok())
+            .map(|m| m.len())
+            .sum();
+        let names: Vec<_> = closed
+            .files
+            .iter()
+            .map(|f| f.display().to_string())
+            .collect();
+        let mut text = format!("{total} messages, {bytes} bytes in {}\n", names.join(", "));
+        let head = ("SERVICE", "TYPE", "MESSAGES", "RATE Hz", "SEQ GAPS");
+        text += &format!(
+            "  {:<22} {:<18} {:>9} {:>10} {:>9}\n",
+            head.0, head.1, head.2, head.3, head.4
+        );
+        for (s, t) in closed.stats.iter().zip(&self.list) {
+            let (topic, sample, n, rate) = (&s.topic, s.sample.name, s.messages, s.rate_hz());
+            let gaps = t.seq.missing;
+            text += &format!("  {topic:<22} {sample:<18} {n:>9} {rate:>10.1} {gaps:>9}\n");
+        }
+        let gaps = self.gaps();
+        let losses = gaps + dropped;
+        text + &format!(
+            "  losses: {losses} ({gaps} seq gaps, {dropped} dropped by a full writer queue)"
+        )
     }
 }
 

@@ -79,35 +79,6 @@ pub struct Closed {
     pub files: Vec<PathBuf>,
 }
 
-impl Closed {
-    /// The recording's files, then per service the messages, their rate and the seq gaps,
-    /// then the losses.
-    pub fn table(&self, taps: &crate::taps::Taps, dropped: u64) -> String {
-        let total: u64 = self.stats.iter().map(|s| s.messages).sum();
-        let bytes: u64 = (self.files.iter())
-            .filter_map(|f| std::fs::metadata(f).ok())
-            .map(|m| m.len())
-            .sum();
-        let names: Vec<_> = self.files.iter().map(|f| f.display().to_string()).collect();
-        let mut text = format!("{total} messages, {bytes} bytes in {}\n", names.join(", "));
-        let head = ("SERVICE", "TYPE", "MESSAGES", "RATE Hz", "SEQ GAPS");
-        text += &format!(
-            "  {:<22} {:<18} {:>9} {:>10} {:>9}\n",
-            head.0, head.1, head.2, head.3, head.4
-        );
-        for (s, t) in self.stats.iter().zip(&taps.list) {
-            let (topic, sample, n, rate) = (&s.topic, s.sample.name, s.messages, s.rate_hz());
-            let gaps = t.seq.missing;
-            text += &format!("  {topic:<22} {sample:<18} {n:>9} {rate:>10.1} {gaps:>9}\n");
-        }
-        let gaps = taps.gaps();
-        let losses = gaps + dropped;
-        text + &format!(
-            "  losses: {losses} ({gaps} seq gaps, {dropped} dropped by a full writer queue)"
-        )
-    }
-}
-
 impl Writer {
     /// Starts the thread on `writer` with room for `capacity` batches.
     pub fn start(writer: RecordingWriter, capacity: usize) -> std::io::Result<Self> {

@@ -13,7 +13,9 @@ use teleimp_recording::cdr;
 use teleimp_recording::schema::{ros2msg, schema_name};
 use teleimp_runtime::{Context, IceoryxError};
 
-use crate::scene::{Latest, METRICS_SCHEMA};
+use teleimp_robot_model::{forward_kinematics, LwrData, LwrModel};
+
+use crate::scene::{self, Latest, METRICS_SCHEMA};
 
 /// One service: its tap, its channel, and the decimation slot of the last forwarded sample.
 pub struct Forward {
@@ -111,4 +113,38 @@ impl Channels {
                 .build_raw()?,
         })
     }
+}
+
+/// Draws the newest robot/state of `latest`: /tf, the scene and the metrics; false if it
+/// has no finite joints (nothing drawn).
+pub fn draw(
+    c: &Channels,
+    args: &crate::Args,
+    model: &LwrModel,
+    data: &mut LwrData,
+    latest: &Latest,
+    wall_offset: u64,
+) -> bool {
+    let Some(s) = latest.state else {
+        return false;
+    };
+    let q = nalgebra::SVector::<f64, 7>::from(s.q);
+    if !q.iter().all(|v| v.is_finite()) {
+        return false;
+    }
+    let wall_ns = s.header.stamp_ns.wrapping_add(wall_offset);
+    let stamp = scene::timestamp(wall_ns);
+    forward_kinematics(model, data, &q);
+    c.tf.log(&scene::frames(model, data, stamp));
+    c.scene
+        .log(&scene::scene_update(args, model, data, latest, stamp));
+    let force = nalgebra::Vector3::from_row_slice(&s.ext_wrench[..3]).norm();
+    let round_trip = latest.trace.map(|t| t.round_trip_ns as f64 / 1e3);
+    let m = serde_json::json!({
+        "force_n": force.is_finite().then_some(force),
+        "round_trip_us": round_trip,
+    });
+    let meta = PartialMetadata::with_log_time(wall_ns);
+    c.metrics.log_with_meta(m.to_string().as_bytes(), meta);
+    true
 }

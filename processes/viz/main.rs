@@ -126,7 +126,7 @@ impl Node for Viz {
             new_state |= d.new_state;
         }
         if new_state {
-            let drawn = scene::draw(
+            let drawn = channels::draw(
                 &self.channels,
                 &self.args,
                 &self.model,

@@ -6,45 +6,9 @@ use foxglove::messages::{
     ArrowPrimitive, Color, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose,
     Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
-use foxglove::PartialMetadata;
 use ipc_types::{monotonic_ns, JointCommand, RobotState, RobotTrace, StiffnessEstimate};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
-use teleimp_robot_model::{forward_kinematics, frame_jacobian, LwrData, LwrModel};
-
-use crate::channels::Channels;
-
-/// Draws the newest robot/state of `latest`: /tf, the scene and the metrics; false if it
-/// has no finite joints (nothing drawn).
-pub fn draw(
-    c: &Channels,
-    args: &crate::Args,
-    model: &LwrModel,
-    data: &mut LwrData,
-    latest: &Latest,
-    wall_offset: u64,
-) -> bool {
-    let Some(s) = latest.state else {
-        return false;
-    };
-    let q = nalgebra::SVector::<f64, 7>::from(s.q);
-    if !q.iter().all(|v| v.is_finite()) {
-        return false;
-    }
-    let wall_ns = s.header.stamp_ns.wrapping_add(wall_offset);
-    let stamp = timestamp(wall_ns);
-    forward_kinematics(model, data, &q);
-    c.tf.log(&frames(model, data, stamp));
-    c.scene.log(&scene_update(args, model, data, latest, stamp));
-    let force = nalgebra::Vector3::from_row_slice(&s.ext_wrench[..3]).norm();
-    let round_trip = latest.trace.map(|t| t.round_trip_ns as f64 / 1e3);
-    let m = serde_json::json!({
-        "force_n": force.is_finite().then_some(force),
-        "round_trip_us": round_trip,
-    });
-    let meta = PartialMetadata::with_log_time(wall_ns);
-    c.metrics.log_with_meta(m.to_string().as_bytes(), meta);
-    true
-}
+use teleimp_robot_model::{frame_jacobian, LwrData, LwrModel};
 
 /// The newest samples the scene is drawn from.
 #[derive(Default)]
@@ -78,7 +42,7 @@ pub fn wall_minus_monotonic_ns() -> u64 {
     wall.wrapping_sub(monotonic_ns())
 }
 
-fn timestamp(ns: u64) -> Timestamp {
+pub fn timestamp(ns: u64) -> Timestamp {
     Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
 }
 
@@ -116,7 +80,7 @@ fn pose(p: &nalgebra::Vector3<f64>, q: &UnitQuaternion<f64>) -> Pose {
 }
 
 /// world -> every link of the chain, as the URDF names them.
-fn frames(model: &LwrModel, data: &LwrData, stamp: Timestamp) -> FrameTransforms {
+pub fn frames(model: &LwrModel, data: &LwrData, stamp: Timestamp) -> FrameTransforms {
     let transforms = model
         .frames
         .iter()
@@ -165,7 +129,7 @@ fn ellipsoid(
     })
 }
 
-fn scene_update(
+pub fn scene_update(
     args: &crate::Args,
     model: &LwrModel,
     data: &LwrData,
