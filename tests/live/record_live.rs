@@ -340,9 +340,13 @@ fn a_recorder_killed_after_5_s_is_recovered_and_damaged_files_are_refused() {
     let bytes = std::fs::read(&fixed).unwrap();
     let cut = tmp.0.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    // Three places, so that one lands inside a chunk (whose CRC the recovery checks): a
+    // single one sometimes fell in the message indexes between chunks, which a recovery
+    // does not copy, and the damaged copy was then complete.
     let mut flipped = bytes.clone();
-    let mid = bytes.len() / 3;
-    flipped[mid..mid + 64].fill(0xa5);
+    for at in [bytes.len() / 3, bytes.len() / 2, 2 * bytes.len() / 3] {
+        flipped[at..at + 64].fill(0xa5);
+    }
     let corrupt = tmp.0.join("corrupt.mcap");
     std::fs::write(&corrupt, &flipped).unwrap();
     let garbage = tmp.0.join("garbage.mcap");
