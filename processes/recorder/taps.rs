@@ -116,9 +116,7 @@ impl Taps {
         }
         Ok(())
     }
-}
 
-impl Taps {
     /// The closed recording's files, then per service the messages, their rate and the seq gaps,
     /// then the losses.
     pub fn table(&self, closed: &Closed, dropped: u64) -> String {

@@ -16,9 +16,9 @@ mod sinks;
 use std::collections::HashMap;
 use std::time::Duration;
 
-use ipc_types::clock::sleep_until_ns;
 use ipc_types::{monotonic_ns, ReplayCounters};
 use teleimp_recording::{Reader, RecordedMessage};
+use teleimp_runtime::clock::sleep_until_at_most;
 use teleimp_runtime::node::{self, Error, Node};
 use teleimp_runtime::progress::Progress;
 use teleimp_runtime::{Context, ProcessArgs};
@@ -89,11 +89,7 @@ impl Node for Replay {
         let Some(due) = self.next_due()? else {
             return Ok(false);
         };
-        let now = monotonic_ns();
-        if due > now {
-            sleep_until_ns(due.min(now + max.as_nanos() as u64));
-        }
-        Ok(monotonic_ns() >= due)
+        Ok(sleep_until_at_most(due, max))
     }
 
     /// Every message due by now.

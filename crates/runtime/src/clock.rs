@@ -22,6 +22,16 @@ pub fn graph_epoch_ns() -> u64 {
         .unwrap_or_else(monotonic_ns)
 }
 
+/// Sleeps (clock_nanosleep) until `due_ns`, but at most `max` (a node's wait: its heartbeat
+/// goes on meanwhile); true once `due_ns` has come.
+pub fn sleep_until_at_most(due_ns: u64, max: std::time::Duration) -> bool {
+    let now = monotonic_ns();
+    if due_ns > now {
+        sleep_until_ns(due_ns.min(now.saturating_add(max.as_nanos() as u64)));
+    }
+    monotonic_ns() >= due_ns
+}
+
 /// What the clock says about one sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Tick {
@@ -135,12 +145,7 @@ impl SampleClock {
     /// Sleeps until the next sample is due, but at most `max` (a node's wait: the heartbeat
     /// goes on meanwhile); the sample, once it is due.
     pub fn wait_at_most(&mut self, max: std::time::Duration) -> Option<Tick> {
-        let (now, due) = (monotonic_ns(), self.next_due_ns());
-        if due > now {
-            sleep_until_ns(due.min(now.saturating_add(max.as_nanos() as u64)));
-        }
-        let now = monotonic_ns();
-        (now >= due).then(|| self.tick_at(now))
+        sleep_until_at_most(self.next_due_ns(), max).then(|| self.tick_at(monotonic_ns()))
     }
 
     /// When the last sample of the next frame is due, ns (one sample per frame: the next
