@@ -192,7 +192,7 @@ fn engage_and_disengage_ramp_between_the_mirror_and_the_solvers_without_a_step()
     assert!(down_max <= normal + 1e-9, "ramp down {down_max} > {normal}");
     assert!(shares.last() == Some(&0.0), "disengaged at the end");
     assert_eq!(robot.fri_state, fri_state::COMMAND);
-    assert_eq!((robot.drops_to_monitor, robot.limit_stops), (0, 0));
+    assert_drops_only_from_timing(&robot);
     assert_eq!(bridge.engage_requests, 2);
     assert!(up_text.contains("at 100.0 %"), "{up_text}");
 }
@@ -244,7 +244,7 @@ fn with_robot_sims_drives_off_in_command_mode_the_bridge_mirrors_and_nothing_ste
     assert_eq!(robot.power_returns, 1);
     assert_eq!(robot.unmirrored_while_off, 0);
     assert_eq!(robot.fri_state, fri_state::COMMAND);
-    assert_eq!((robot.drops_to_monitor, robot.limit_stops), (0, 0));
+    assert_drops_only_from_timing(&robot);
     assert!(bridge.drives_off >= 495, "{bridge:?}");
     assert!(during < 1e-6, "the mirror moved: {during}");
     assert!(normal > 1e-6, "the solvers did not move the robot");

@@ -533,6 +533,31 @@ pub fn fri_loop_exclusive() -> std::sync::MutexGuard<'static, ()> {
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// robot-sim left command mode only as a KUKA controller does when answers are late or
+/// missing on a stalled host, never for what the remote commanded: no limit stop, no fault,
+/// and no more drops than the misses explain (a drop needs more than the default
+/// `ok_max_misses`, 5, of 100 cycles; crates/fri QualityThresholds). A test about what
+/// the commands do asserts this instead of no drop at all: on the shared 2-core CI machine
+/// a VM stall dropped the robot once in a suite run (engage_live, stop 33), which is the
+/// host's timing, measured by `teleimp latency`, not the behaviour under test. Returns the
+/// drops, which the caller prints.
+pub fn assert_drops_only_from_timing(robot: &ipc_types::RobotSimCounters) -> u64 {
+    assert_eq!((robot.limit_stops, robot.sim_faults), (0, 0), "{robot:?}");
+    let misses = robot.late + robot.missing;
+    assert!(
+        robot.drops_to_monitor * 6 <= misses,
+        "{} drops to monitor mode on only {misses} late or missing answers: {robot:?}",
+        robot.drops_to_monitor
+    );
+    if robot.drops_to_monitor > 0 {
+        println!(
+            "robot-sim dropped to monitor mode {} time(s) on {misses} late or missing              answers: the host's timing",
+            robot.drops_to_monitor
+        );
+    }
+    robot.drops_to_monitor
+}
+
 /// The simulated graph of one test, up and in command mode: its own prefix and FRI port,
 /// the supervisor, and an observer of its heartbeats.
 pub struct SimGraph {
