@@ -20,13 +20,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("min-effort step", |b| {
         b.iter(|| {
             min_effort_step(
-                At {
-                    model: &model,
-                    data: &mut d,
-                    q: black_box(&q),
-                    x_d: &x_d,
-                    dt: 0.001,
-                },
+                At::new(&model, &mut d, black_box(&q), &x_d, 0.001),
                 &Vector6::zeros(),
                 &me,
             )
@@ -45,13 +39,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let mut s = state;
             cms_cds_step(
-                At {
-                    model: &model,
-                    data: &mut d,
-                    q: black_box(&q),
-                    x_d: &x_d,
-                    dt: 0.001,
-                },
+                At::new(&model, &mut d, black_box(&q), &x_d, 0.001),
                 &mut s,
                 &Desired {
                     k_h: &k_h,

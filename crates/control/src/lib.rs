@@ -45,5 +45,25 @@ pub struct At<'a> {
     pub x_d: &'a nalgebra::Isometry3<f64>,
     pub dt: f64,
 }
+
+impl<'a> At<'a> {
+    /// In the order of the fields: model, data, q, x_d, dt.
+    pub fn new(
+        model: &'a teleimp_robot_model::LwrModel,
+        data: &'a mut teleimp_robot_model::LwrData,
+        q: &'a V7,
+        x_d: &'a nalgebra::Isometry3<f64>,
+        dt: f64,
+    ) -> Self {
+        Self {
+            model,
+            data,
+            q,
+            x_d,
+            dt,
+        }
+    }
+}
+
 pub type M7 = nalgebra::SMatrix<f64, 7, 7>;
 pub type M6 = nalgebra::Matrix6<f64>;

@@ -242,13 +242,7 @@ impl<S: Solver> SolverShell<S> {
             self.counts.skipped += 1;
             return Ok(Outcome::Skipped);
         };
-        let at = At {
-            model,
-            data,
-            q: &q,
-            x_d: &x_d,
-            dt: self.cfg.dt,
-        };
+        let at = At::new(model, data, &q, &x_d, self.cfg.dt);
         let Some(step) = self.solver.step(at) else {
             self.counts.skipped += 1;
             return Ok(Outcome::Skipped);

@@ -284,13 +284,7 @@ mod tests {
             for _ in 0..2000 {
                 let kd = Matrix6::zeros();
                 let s = cms_cds_task_step(
-                    At {
-                        model: &model,
-                        data: &mut d,
-                        q: &q,
-                        x_d: &x_d,
-                        dt: 0.001,
-                    },
+                    At::new(&model, &mut d, &q, &x_d, 0.001),
                     &mut st,
                     task,
                     &Desired {
@@ -323,28 +317,12 @@ mod tests {
         let mut d = LwrData::default();
         let p = MinEffortParams::for_model(&model);
         let a = min_effort_step(
-            At {
-                model: &model,
-                data: &mut d,
-                q: &q,
-                x_d: &x_d,
-                dt: 0.001,
-            },
+            At::new(&model, &mut d, &q, &x_d, 0.001),
             &Vector6::zeros(),
             &p,
         );
-        let b = min_effort_task_step(
-            At {
-                model: &model,
-                data: &mut d,
-                q: &q,
-                x_d: &x_d,
-                dt: 0.001,
-            },
-            Task::Full,
-            &p,
-        )
-        .unwrap();
+        let b =
+            min_effort_task_step(At::new(&model, &mut d, &q, &x_d, 0.001), Task::Full, &p).unwrap();
         assert!((a.qdot - b.qdot).amax() < 1e-9, "{} vs {}", a.qdot, b.qdot);
 
         let cp = CmsCdsParams::default();
@@ -352,13 +330,7 @@ mod tests {
         let mut s2 = s1;
         let kd = Matrix6::identity() * 3.0;
         let a = cms_cds_step(
-            At {
-                model: &model,
-                data: &mut d,
-                q: &q,
-                x_d: &x_d,
-                dt: 0.001,
-            },
+            At::new(&model, &mut d, &q, &x_d, 0.001),
             &mut s1,
             &Desired {
                 k_h: &k_h(),
@@ -369,13 +341,7 @@ mod tests {
         )
         .unwrap();
         let b = cms_cds_task_step(
-            At {
-                model: &model,
-                data: &mut d,
-                q: &q,
-                x_d: &x_d,
-                dt: 0.001,
-            },
+            At::new(&model, &mut d, &q, &x_d, 0.001),
             &mut s2,
             Task::Full,
             &Desired {

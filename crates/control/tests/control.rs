@@ -130,13 +130,7 @@ fn min_effort_run(steps: usize) -> (Vec<f64>, f64, f64, V7) {
     let (mut costs, mut dp, mut dr) = (vec![], 0.0f64, 0.0f64);
     for _ in 0..steps {
         let s = min_effort_step(
-            At {
-                model: &model,
-                data: &mut d,
-                q: &q,
-                x_d: &x_d,
-                dt: 0.001,
-            },
+            At::new(&model, &mut d, &q, &x_d, 0.001),
             &Vector6::zeros(),
             &p,
         );
@@ -193,13 +187,7 @@ fn fixed_k_h_step(
     p: &CmsCdsParams,
 ) -> Option<CmsCdsStep> {
     cms_cds_step(
-        At {
-            model,
-            data: d,
-            q,
-            x_d,
-            dt: 0.001,
-        },
+        At::new(model, d, q, x_d, 0.001),
         state,
         &Desired {
             k_h,
@@ -232,13 +220,7 @@ fn cms_cds_beats_the_cms_only_optimum_for_a_reachable_target() {
     state.k_s = k_s;
     let mut cms = state;
     let cms_only = cms_only_step(
-        At {
-            model: &model,
-            data: &mut d,
-            q: &q0,
-            x_d: &x_d,
-            dt: 0.001,
-        },
+        At::new(&model, &mut d, &q0, &x_d, 0.001),
         &mut cms,
         &target,
         &p,
@@ -285,13 +267,7 @@ fn safeguards_engage_near_singularities() {
     }
     let me = MinEffortParams::for_model(&model);
     let s = min_effort_step(
-        At {
-            model: &model,
-            data: &mut d,
-            q: &q,
-            x_d: &x_d,
-            dt: 0.001,
-        },
+        At::new(&model, &mut d, &q, &x_d, 0.001),
         &Vector6::zeros(),
         &me,
     );
@@ -361,13 +337,7 @@ fn both_solvers_keep_every_joint_inside_its_limits() {
         let mut drift = 0.0f64;
         for _ in 0..20000 {
             let s = min_effort_step(
-                At {
-                    model: &model,
-                    data: &mut d,
-                    q: &q,
-                    x_d: &x_d,
-                    dt: 0.001,
-                },
+                At::new(&model, &mut d, &q, &x_d, 0.001),
                 &Vector6::zeros(),
                 &p,
             );
@@ -426,13 +396,7 @@ fn k_cms_keeps_tracking_while_the_self_motion_stands_at_a_limit() {
         let x_d = frame_pose(&model, &fk(&model, &q), model.tip);
         for _ in 0..20000 {
             q = min_effort_step(
-                At {
-                    model: &model,
-                    data: &mut d,
-                    q: &q,
-                    x_d: &x_d,
-                    dt: 0.001,
-                },
+                At::new(&model, &mut d, &q, &x_d, 0.001),
                 &Vector6::zeros(),
                 &p,
             )
@@ -487,13 +451,7 @@ fn k_cms_tracks_the_posture_the_robot_is_in_when_the_switch_holds_back_the_self_
         let mut proposed: f64 = 0.0;
         for _ in 0..1000 {
             let s = cms_cds_step(
-                At {
-                    model: &model,
-                    data: &mut d,
-                    q: &q,
-                    x_d: &x_d,
-                    dt: 0.001,
-                },
+                At::new(&model, &mut d, &q, &x_d, 0.001),
                 &mut state,
                 &Desired {
                     k_h: &k_up,

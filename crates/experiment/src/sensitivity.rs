@@ -32,13 +32,7 @@ pub fn descend_c_g(model: &LwrModel, p: &MinEffortParams, q: &V7, max_s: f64) ->
     let mut last = f64::INFINITY;
     for k in 0..(max_s * 1000.0) as usize {
         let s = min_effort_step(
-            At {
-                model,
-                data: &mut d,
-                q: &q,
-                x_d: &x_d,
-                dt: 0.001,
-            },
+            At::new(model, &mut d, &q, &x_d, 0.001),
             &Vector6::zeros(),
             p,
         );
@@ -251,13 +245,7 @@ pub fn cms_cds_over_k_h(
         let mut q = *q_a;
         for _ in 0..20_000 {
             let s = cms_cds_step(
-                At {
-                    model: &model,
-                    data: &mut d,
-                    q: &q,
-                    x_d: &x_d,
-                    dt: 0.001,
-                },
+                At::new(&model, &mut d, &q, &x_d, 0.001),
                 &mut st,
                 &Desired {
                     k_h: &k_h,
