@@ -57,6 +57,11 @@ pub struct LslArgs {
     pub resolve_timeout: f64,
 }
 
+impl teleimp_nodes::acquisition::Device for LslArgs {
+    const NAME: &'static str = "lsl";
+    const HELP: &'static str = "An amplifier's Lab Streaming Layer outlet";
+}
+
 /// The inlet and what it counted.
 pub struct LslSource {
     lsl: Arc<Lsl>,

@@ -18,32 +18,11 @@ use ipc_types::services::{ServiceSpec, EMG};
 use ipc_types::{EmgCounters, EmgSample, N_EMG};
 use lsl::{LslArgs, LslSource};
 use teleimp_nodes::acquisition::{
-    self, Acquisition, Opened, Paced, SimAndReplay, SimOrReplay, Stream,
+    self, Acquisition, Opened, Paced, Replay, SimOrReplay, Source, Sources, Stream,
 };
 use teleimp_replay::Cursor;
 use teleimp_runtime::node::{self, Error};
 use teleimp_sim::operator::{EmgGenerator, Operator};
-
-#[derive(Debug, clap::Args)]
-struct Args {
-    /// Where the samples come from.
-    #[arg(long, value_enum, default_value_t = Kind::Sim)]
-    source: Kind,
-    #[command(flatten)]
-    stream: SimAndReplay,
-    #[command(flatten)]
-    lsl: LslArgs,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum Kind {
-    /// The simulated operator.
-    Sim,
-    /// A CSV file or an MCAP recording (--file).
-    Replay,
-    /// An amplifier's Lab Streaming Layer outlet.
-    Lsl,
-}
 
 /// The simulated operator's EMG, on the scripted task.
 struct Simulated(Box<(Operator, EmgGenerator)>);
@@ -61,22 +40,14 @@ impl acquisition::Simulated for Simulated {
     }
 }
 
-/// A recorded stream, resampled to the stream's rate.
-struct Replayed(Cursor<N_EMG>);
-
-impl acquisition::Replayed for Replayed {
-    type Sample = EmgSample;
-    fn at(&mut self, t: f64) -> Option<(EmgSample, bool)> {
-        let (raw, gap) = self.0.sample(t)?;
-        let s = EmgSample {
-            raw,
-            ..Default::default()
-        };
-        Some((s, gap))
-    }
-    fn rewind(&mut self) {
-        self.0.rewind();
-    }
+/// A recorded row as a sample.
+fn emg_at(cursor: &mut Cursor<N_EMG>, t: f64) -> Option<(EmgSample, bool)> {
+    let (raw, gap) = cursor.sample(t)?;
+    let s = EmgSample {
+        raw,
+        ..Default::default()
+    };
+    Some((s, gap))
 }
 
 struct Emg;
@@ -90,28 +61,26 @@ impl Stream for Emg {
     const STAMP_AT_ORIGIN: bool = true;
     type Sample = EmgSample;
     type Counters = EmgCounters;
-    type Args = Args;
-    type Clock = SimOrReplay<Simulated, Replayed>;
+    type Args = Sources<LslArgs>;
+    type Clock = SimOrReplay<Simulated, Replay<N_EMG, EmgSample>>;
     type Device = LslSource;
 
-    fn open(args: Args) -> Result<Opened<Self::Clock, LslSource>, Error> {
-        let seed = args.stream.seed;
+    fn open(args: Sources<LslArgs>) -> Result<Opened<Self::Clock, LslSource>, Error> {
+        let seed = args.seed;
         let (source, describe) = match args.source {
-            Kind::Sim => {
+            Source::Sim => {
                 let sim = Simulated(Box::new((Operator::new(seed), EmgGenerator::new(seed))));
                 let describe = format!("simulated operator (seed {seed})");
                 (Paced::Clock(SimOrReplay::Sim(sim)), describe)
             }
-            Kind::Replay => {
-                let file = args.stream.replay.file()?;
+            Source::Replay => {
+                let file = args.replay.file()?;
                 let table =
                     teleimp_replay::open(file, &teleimp_replay::EMG, &EMG, |s: &EmgSample| s.raw)?;
-                let describe = format!("replaying {}", table.summary());
-                let replay = SimOrReplay::Replay(Replayed(Cursor::new(table)));
-                (Paced::Clock(replay), describe)
+                acquisition::replayed(table, emg_at)
             }
-            Kind::Lsl => {
-                let source = LslSource::open(&args.lsl)?;
+            Source::Device => {
+                let source = LslSource::open(&args.device)?;
                 if !source.clock_matches() {
                     eprintln!(
                         "emg-acquisition: liblsl's clock is not CLOCK_MONOTONIC here: origin_ns \
@@ -122,11 +91,7 @@ impl Stream for Emg {
                 (Paced::Device(source), describe)
             }
         };
-        Ok(Opened {
-            source,
-            describe,
-            repeat: args.stream.replay.repeat,
-        })
+        Ok(Opened::new(source, describe, &args.replay))
     }
 }
 

@@ -14,34 +14,13 @@ use ipc_types::services::{ServiceSpec, FT};
 use ipc_types::{FtCounters, Wrench};
 use netft::{Netft, NetftArgs};
 use teleimp_nodes::acquisition::{
-    Acquisition, ClockPaced, ClockStart, Next, NoDevice, Opened, Paced, SimAndReplay, SourceStats,
-    Stream,
+    Acquisition, ClockPaced, ClockStart, Next, NoDevice, Opened, Paced, Source, SourceStats,
+    Sources, Stream,
 };
 use teleimp_replay::{ft, Cursor};
 use teleimp_runtime::node::{self, Error};
 use teleimp_runtime::Context;
 use teleimp_sim::operator::HandForce;
-
-#[derive(Debug, clap::Args)]
-struct Args {
-    /// Where the readings come from.
-    #[arg(long, value_enum, default_value_t = Kind::Netft)]
-    source: Kind,
-    #[command(flatten)]
-    netft: NetftArgs,
-    #[command(flatten)]
-    stream: SimAndReplay,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum Kind {
-    /// ATI Net F/T RDT over UDP.
-    Netft,
-    /// The simulated operator's hand force.
-    Sim,
-    /// A CSV file (time_s,fx,fy,fz,tx,ty,tz).
-    Replay,
-}
 
 /// The readings' source.
 enum Ft {
@@ -118,32 +97,25 @@ impl Stream for FtStream {
     const SERVICE: &'static ServiceSpec = &FT;
     type Sample = Wrench;
     type Counters = FtCounters;
-    type Args = Args;
+    type Args = Sources<NetftArgs>;
     type Clock = Ft;
     type Device = NoDevice<Wrench>;
 
-    fn open(args: Args) -> Result<Opened<Ft, NoDevice<Wrench>>, Error> {
+    fn open(args: Sources<NetftArgs>) -> Result<Opened<Ft, NoDevice<Wrench>>, Error> {
         let (source, describe) = match args.source {
-            Kind::Sim => (
-                Ft::Sim(Box::new(HandForce::new(args.stream.seed))),
-                format!(
-                    "simulated operator's hand force (seed {})",
-                    args.stream.seed
-                ),
+            Source::Sim => (
+                Ft::Sim(Box::new(HandForce::new(args.seed))),
+                format!("simulated operator's hand force (seed {})", args.seed),
             ),
-            Kind::Replay => {
-                let table = ft::open(args.stream.replay.file()?)?;
+            Source::Replay => {
+                let table = ft::open(args.replay.file()?)?;
                 let describe = format!("replaying {}", table.summary());
                 (Ft::Replay(Cursor::new(table)), describe)
             }
-            Kind::Netft => Netft::check(&args.netft)
-                .map(|()| (Ft::Netft(args.netft, None), "Net F/T client".into()))?,
+            Source::Device => Netft::check(&args.device)
+                .map(|()| (Ft::Netft(args.device, None), "Net F/T client".into()))?,
         };
-        Ok(Opened {
-            source: Paced::Clock(source),
-            describe,
-            repeat: args.stream.replay.repeat,
-        })
+        Ok(Opened::new(Paced::Clock(source), describe, &args.replay))
     }
 }
 

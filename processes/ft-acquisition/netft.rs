@@ -46,6 +46,12 @@ pub struct NetftArgs {
     pub bias: bool,
 }
 
+impl teleimp_nodes::acquisition::Device for NetftArgs {
+    const NAME: &'static str = "netft";
+    const HELP: &'static str = "ATI Net F/T RDT over UDP";
+    const DEFAULT: &'static str = "netft";
+}
+
 /// No record for this long: ask for the stream again.
 const SILENCE_NS: u64 = 100_000_000;
 

@@ -20,9 +20,9 @@ use ipc_types::services::{ServiceSpec, MOCAP};
 use ipc_types::{MocapCounters, MocapFrame};
 use natnet::{NatnetArgs, NatnetSource};
 use teleimp_nodes::acquisition::{
-    self, Acquisition, Opened, Paced, SimAndReplay, SimOrReplay, Stream,
+    self, Acquisition, Opened, Paced, Replay, SimOrReplay, Source, Sources, Stream,
 };
-use teleimp_replay::{mocap, Cursor};
+use teleimp_replay::mocap;
 use teleimp_runtime::config;
 use teleimp_runtime::node::{self, Error};
 use teleimp_sim::arm::{ArmConfig, ArmTask, MocapGenerator};
@@ -30,13 +30,8 @@ use teleimp_sim::Scenario;
 
 #[derive(Debug, clap::Args)]
 struct Args {
-    /// Where the frames come from.
-    #[arg(long, value_enum, default_value_t = Kind::Sim)]
-    source: Kind,
     #[command(flatten)]
-    stream: SimAndReplay,
-    #[command(flatten)]
-    natnet: NatnetArgs,
+    sources: Sources<NatnetArgs>,
     /// sim: the scenario (hole depth); the built-in peg-in-hole scenario without it.
     #[arg(long)]
     scenario: Option<PathBuf>,
@@ -44,16 +39,6 @@ struct Args {
     /// default start posture: 0.05).
     #[arg(long, default_value_t = 0.05)]
     start_height: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum Kind {
-    /// The simulated operator's arm.
-    Sim,
-    /// A CSV file or an MCAP recording (--file).
-    Replay,
-    /// OptiTrack Motive (NatNet 3.0-4.x, unicast).
-    Natnet,
 }
 
 /// The simulated operator's arm.
@@ -67,19 +52,6 @@ impl acquisition::Simulated for Simulated {
     }
 }
 
-/// A recorded stream, the wrist's orientation by slerp.
-struct Replayed(Cursor<14>);
-
-impl acquisition::Replayed for Replayed {
-    type Sample = MocapFrame;
-    fn at(&mut self, t: f64) -> Option<(MocapFrame, bool)> {
-        mocap::frame_at(&mut self.0, t)
-    }
-    fn rewind(&mut self) {
-        self.0.rewind();
-    }
-}
-
 struct Mocap;
 
 impl Stream for Mocap {
@@ -89,13 +61,14 @@ impl Stream for Mocap {
     type Sample = MocapFrame;
     type Counters = MocapCounters;
     type Args = Args;
-    type Clock = SimOrReplay<Simulated, Replayed>;
+    /// A recording's wrist orientation by slerp (mocap::frame_at).
+    type Clock = SimOrReplay<Simulated, Replay<14, MocapFrame>>;
     type Device = NatnetSource;
 
     fn open(args: Args) -> Result<Opened<Self::Clock, NatnetSource>, Error> {
-        let seed = args.stream.seed;
-        let (source, describe) = match args.source {
-            Kind::Sim => {
+        let seed = args.sources.seed;
+        let (source, describe) = match args.sources.source {
+            Source::Sim => {
                 let scenario: Scenario = config::load_or_builtin(
                     args.scenario.as_deref(),
                     teleimp_sim::PEG_IN_HOLE_TOML,
@@ -110,25 +83,19 @@ impl Stream for Mocap {
                 let sim = SimOrReplay::Sim(Simulated(Box::new(generator)));
                 (Paced::Clock(sim), format!("simulated arm (seed {seed})"))
             }
-            Kind::Replay => {
-                let file = args.stream.replay.file()?;
+            Source::Replay => {
+                let file = args.sources.replay.file()?;
                 let table =
                     teleimp_replay::open(file, &teleimp_replay::MOCAP, &MOCAP, mocap::row_of)?;
                 mocap::check_table(&table)?;
-                let describe = format!("replaying {}", table.summary());
-                let replay = SimOrReplay::Replay(Replayed(Cursor::new(table)));
-                (Paced::Clock(replay), describe)
+                acquisition::replayed(table, mocap::frame_at)
             }
-            Kind::Natnet => {
-                let client = NatnetSource::new(args.natnet)?;
+            Source::Device => {
+                let client = NatnetSource::new(args.sources.device)?;
                 (Paced::Device(client), "NatNet client".into())
             }
         };
-        Ok(Opened {
-            source,
-            describe,
-            repeat: args.stream.replay.repeat,
-        })
+        Ok(Opened::new(source, describe, &args.sources.replay))
     }
 }
 

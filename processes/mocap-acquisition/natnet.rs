@@ -69,6 +69,11 @@ pub struct NatnetArgs {
     pub registration: Option<PathBuf>,
 }
 
+impl teleimp_nodes::acquisition::Device for NatnetArgs {
+    const NAME: &'static str = "natnet";
+    const HELP: &'static str = "OptiTrack Motive (NatNet 3.0-4.x, unicast)";
+}
+
 /// A labelled marker id from MODEL:MARKER (each 0..=65535).
 fn marker_id(s: &str) -> Result<i32, String> {
     let (m, k) = s

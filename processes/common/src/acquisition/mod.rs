@@ -22,19 +22,71 @@ use teleimp_runtime::{Context, ProcessArgs, Publisher, ReplayArgs};
 
 pub use counters::StreamCounters;
 pub use source::{
-    ClockPaced, ClockStart, DevicePaced, Next, NoDevice, Paced, Replayed, SimOrReplay, Simulated,
-    SourceStats,
+    ClockPaced, ClockStart, DevicePaced, Next, NoDevice, Paced, Replay, Replayed, SimOrReplay,
+    Simulated, SourceStats,
 };
 
-/// The flags every sensing process has for its simulated and replayed sources (each
-/// process has its own `--source`, with its device).
+/// Where a sensing process's samples come from (`--source`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// The simulated operator, on the graph's epoch.
+    Sim,
+    /// A CSV file or an MCAP recording (`--file`).
+    Replay,
+    /// The process's device ([`Device::NAME`]).
+    Device,
+}
+
+/// A sensing process's device: its `--source` value and its own flags.
+pub trait Device: clap::Args + Send + Sync + 'static {
+    /// The `--source` value (lsl, natnet, netft).
+    const NAME: &'static str;
+    /// Its line in `--help`.
+    const HELP: &'static str;
+    /// `--source` when none is given.
+    const DEFAULT: &'static str = "sim";
+}
+
+/// `--source`'s values: sim, replay and the device's name.
+fn source_values<D: Device>() -> impl clap::builder::TypedValueParser<Value = Source> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new([
+        PossibleValue::new("sim").help("The simulated operator"),
+        PossibleValue::new("replay").help("A CSV file or an MCAP recording (--file)"),
+        PossibleValue::new(D::NAME).help(D::HELP),
+    ])
+    .map(|v| match v.as_str() {
+        "sim" => Source::Sim,
+        "replay" => Source::Replay,
+        _ => Source::Device,
+    })
+}
+
+/// The flags every sensing process has: `--source`, the simulated operator's seed, the
+/// replayed file, and the device's own.
 #[derive(Debug, clap::Args)]
-pub struct SimAndReplay {
+pub struct Sources<D: Device> {
+    /// Where the samples come from.
+    #[arg(long, default_value = D::DEFAULT, value_parser = source_values::<D>())]
+    pub source: Source,
     /// sim: seed of the simulated operator (the same for every sensing process of a graph).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     #[command(flatten)]
     pub replay: ReplayArgs,
+    #[command(flatten)]
+    pub device: D,
+}
+
+/// `--source replay`: the `table` read from `--file`, replayed by `row`, and the line that
+/// says what it is.
+pub fn replayed<G, D, const N: usize, T>(
+    table: teleimp_replay::Table<N>,
+    row: fn(&mut teleimp_replay::Cursor<N>, f64) -> Option<(T, bool)>,
+) -> (Paced<SimOrReplay<G, Replay<N, T>>, D>, String) {
+    let describe = format!("replaying {}", table.summary());
+    let source = Paced::Clock(SimOrReplay::Replay(Replay::new(table, row)));
+    (source, describe)
 }
 
 /// One sensing process: its stream, and how its flags make the source, before it joins the
@@ -66,6 +118,17 @@ pub struct Opened<C, D> {
     pub source: Paced<C, D>,
     pub describe: String,
     pub repeat: bool,
+}
+
+impl<C, D> Opened<C, D> {
+    /// The source a process opened, with `--loop` of its `replay` flags.
+    pub fn new(source: Paced<C, D>, describe: String, replay: &ReplayArgs) -> Self {
+        Self {
+            source,
+            describe,
+            repeat: replay.repeat,
+        }
+    }
 }
 
 /// [`Node`] of the stream `S`.

@@ -9,6 +9,7 @@ use std::marker::PhantomData;
 use std::time::Duration;
 
 use ipc_types::Sample;
+use teleimp_replay::{Cursor, Table};
 use teleimp_runtime::node::Error;
 use teleimp_runtime::Context;
 
@@ -131,6 +132,32 @@ pub trait Replayed {
     type Sample: Sample;
     fn at(&mut self, t: f64) -> Option<(Self::Sample, bool)>;
     fn rewind(&mut self);
+}
+
+/// A table replayed at the stream's rate: `row` makes the sample at a time from the
+/// cursor (interpolated, and whether across a gap; None past the end).
+pub struct Replay<const N: usize, T> {
+    cursor: Cursor<N>,
+    row: fn(&mut Cursor<N>, f64) -> Option<(T, bool)>,
+}
+
+impl<const N: usize, T> Replay<N, T> {
+    pub fn new(table: Table<N>, row: fn(&mut Cursor<N>, f64) -> Option<(T, bool)>) -> Self {
+        Self {
+            cursor: Cursor::new(table),
+            row,
+        }
+    }
+}
+
+impl<const N: usize, T: Sample> Replayed for Replay<N, T> {
+    type Sample = T;
+    fn at(&mut self, t: f64) -> Option<(T, bool)> {
+        (self.row)(&mut self.cursor, t)
+    }
+    fn rewind(&mut self) {
+        self.cursor.rewind();
+    }
 }
 
 /// The clock-paced sources every sensing process has: `sim` (on the graph's epoch, in step
