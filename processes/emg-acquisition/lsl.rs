@@ -23,6 +23,7 @@ use ipc_types::{monotonic_ns, EmgSample, N_EMG};
 use teleimp_lsl::{format_name, Inlet, Lsl};
 
 use teleimp_nodes::acquisition::{DevicePaced, SourceStats};
+use teleimp_runtime::config::Range;
 
 /// The rate sensors/emg carries.
 const RATE_HZ: f64 = 2000.0;
@@ -85,13 +86,7 @@ impl LslSource {
     /// Loads liblsl, finds the stream, checks it and opens an inlet: every refusal here
     /// comes before the process joins the graph.
     pub fn open(args: &LslArgs) -> Result<Self, Error> {
-        if !(args.resolve_timeout > 0.0 && args.resolve_timeout <= 600.0) {
-            return Err(format!(
-                "--resolve-timeout {}: must be within 0..600 s",
-                args.resolve_timeout
-            )
-            .into());
-        }
+        Range::above(0.0, 600.0, "s").flag("resolve-timeout", args.resolve_timeout)?;
         if !args.channels.is_empty() && args.channels.len() != N_EMG {
             return Err(format!(
                 "--channels: {} given, sensors/emg has {N_EMG}",

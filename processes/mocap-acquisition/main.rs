@@ -75,9 +75,7 @@ impl Stream for Mocap {
                     "configs/scenarios/peg_in_hole.toml",
                 )?;
                 let h = args.start_height;
-                if !(h > 0.0 && h < 0.5) {
-                    return Err(format!("--start-height {h} m: must be within 0..0.5").into());
-                }
+                config::Range::open(0.0, 0.5, "m").flag("start-height", h)?;
                 let task = ArmTask::for_scenario(&scenario, h);
                 let generator = MocapGenerator::new(seed, ArmConfig::default(), task);
                 let sim = SimOrReplay::Sim(Simulated(Box::new(generator)));

@@ -11,6 +11,7 @@ use ipc_types::{monotonic_ns, JointTarget, NoCounters};
 use teleimp_latency::baseline::{Report, PING, PONG};
 use teleimp_latency::Stats;
 use teleimp_runtime::clock::SampleClock;
+use teleimp_runtime::config::Range;
 use teleimp_runtime::node::{self, Error, Node};
 use teleimp_runtime::{Context, ProcessArgs, Publisher, Subscriber};
 
@@ -47,9 +48,7 @@ impl Node for PingPong {
     type Prepared = Args;
 
     fn prepare(args: Args) -> Result<Args, Error> {
-        if !(args.seconds > 0.0 && args.seconds <= 3600.0) {
-            return Err(format!("--seconds {}: must be within 0..=3600", args.seconds).into());
-        }
+        Range::above(0.0, 3600.0, "s").flag("seconds", args.seconds)?;
         Ok(args)
     }
 

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use teleimp_recording::WriterOptions;
+use teleimp_runtime::config::Range;
 
 use crate::Error;
 
@@ -48,16 +49,14 @@ pub struct Args {
 impl Args {
     /// Refuses a value out of its range, naming the flag.
     pub fn check(&self) -> Result<(), Error> {
-        let within = |v: Option<f64>, name: &str, max: f64| match v {
-            Some(x) if !(x > 0.0 && x <= max) => {
-                Err(format!("--{name} must be within 0..={max} (got {x})"))
-            }
-            _ => Ok(()),
-        };
-        within(self.rotate_seconds, "rotate-seconds", 1e6)?;
-        within(self.seconds, "seconds", 1e6)?;
-        within(Some(self.flush_seconds), "flush-seconds", 3600.0)?;
-        Ok(())
+        let long = Range::above(0.0, 1e6, "s");
+        for (name, v) in [
+            ("rotate-seconds", self.rotate_seconds),
+            ("seconds", self.seconds),
+        ] {
+            v.map_or(Ok(()), |v| long.flag(name, v))?;
+        }
+        Ok(Range::above(0.0, 3600.0, "s").flag("flush-seconds", self.flush_seconds)?)
     }
 
     /// --out, or recording-UNIXSECONDS.mcap.

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use ipc_types::services::HEARTBEAT;
 use teleimp_recording::{scan, ChannelScan, Selection};
+use teleimp_runtime::config::Range;
 use teleimp_runtime::node::Error;
 
 #[derive(clap::Args, Debug)]
@@ -33,9 +34,7 @@ pub struct Plan {
 
 impl Plan {
     pub fn read(args: Args) -> Result<Self, Error> {
-        if !(args.speed > 0.0 && args.speed <= 1e6) {
-            return Err(format!("--speed must be within 0..=1e6 (got {})", args.speed).into());
-        }
+        Range::above(0.0, 1e6, "").flag("speed", args.speed)?;
         let selection = Selection::new(&args.services)?;
         let all = scan(&args.file, &selection)?;
         let selected = |topic: &str| match args.services.is_empty() {

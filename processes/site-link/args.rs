@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use ipc_types::services::SITE_ENV;
+use teleimp_runtime::config::Range;
 use teleimp_runtime::node::Error;
 use teleimp_supervisor::link::Link as Plan;
 
@@ -55,8 +56,8 @@ pub fn prepare(args: Args) -> Result<Prepared, Error> {
     for e in args.listen.iter().chain(&args.connect) {
         zenoh::check_endpoint(e, args.allow_remote)?;
     }
-    if let Some(s) = args.seconds.filter(|&s| !(s > 0.0 && s <= 1e6)) {
-        return Err(format!("--seconds {s}: must be within 0..1e6").into());
+    if let Some(s) = args.seconds {
+        Range::above(0.0, 1e6, "s").flag("seconds", s)?;
     }
     // Two descriptors (the tunnel's wake-up, link/clock) besides the exported services.
     if plan.exported_by(&site).count() + 2 > teleimp_runtime::MAX_FDS {

@@ -2,6 +2,7 @@
 
 use std::net::IpAddr;
 
+use teleimp_runtime::config::Range;
 use teleimp_runtime::node::Error;
 
 #[derive(clap::Args, Debug)]
@@ -31,14 +32,12 @@ pub struct Args {
 
 impl Args {
     pub fn check(&self) -> Result<(), Error> {
-        if !(self.rate > 0.0 && self.rate <= 10_000.0) {
-            return Err(format!("--rate {}: must be within 0..10000 Hz", self.rate).into());
-        }
+        Range::above(0.0, 10_000.0, "Hz").flag("rate", self.rate)?;
         if !(self.ellipsoid_scale > 0.0 && self.force_scale > 0.0) {
             return Err("--ellipsoid-scale and --force-scale must be positive".into());
         }
-        if self.seconds.is_some_and(|s| !(s > 0.0 && s <= 1e6)) {
-            return Err("--seconds must be within 0..=1e6".into());
+        if let Some(s) = self.seconds {
+            Range::above(0.0, 1e6, "s").flag("seconds", s)?;
         }
         if !self.host.is_loopback() && !self.allow_remote {
             let host = self.host;

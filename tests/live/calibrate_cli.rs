@@ -344,7 +344,7 @@ fn bad_rows_and_bad_arguments_are_refused_with_their_reason() {
     );
     refused(
         &["op", "--simulate", "1", "--rate", "500", "--out", o],
-        "--rate 500 Hz",
+        "--rate must be within 900 (excluded)..=100000 Hz (got 500)",
     );
     refused(
         &["op", "--simulate", "1", "--rate", "1000", "--out", o],

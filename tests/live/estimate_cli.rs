@@ -94,7 +94,8 @@ fn offline_estimates_equal_the_pipeline_and_bad_rows_are_named() {
         "--out",
         output.to_str().unwrap(),
     ]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--rate 500 Hz"));
+    assert!(String::from_utf8_lossy(&out.stderr)
+        .contains("--rate must be within 900 (excluded)..=100000 Hz (got 500)"));
 }
 
 #[test]

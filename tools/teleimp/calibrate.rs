@@ -48,6 +48,9 @@ use teleimp_sim::operator::{CalibrationSession, EmgGenerator, Operator, SessionK
 
 use teleimp_runtime::progress::Progress;
 
+/// The EMG rates `calibrate` and `estimate` take: the band-pass reaches 450 Hz.
+pub const EMG_RATE: teleimp_config::Range = teleimp_config::Range::above(900.0, 100_000.0, "Hz");
+
 /// Seconds at the start of every session left to the filters.
 pub const WARMUP_S: f64 = 1.0;
 /// Seconds at the start of every stiffness trial not averaged (the envelope settling).
@@ -615,13 +618,7 @@ pub fn run(a: CalibrateArgs) -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    if !(a.rate > 900.0 && a.rate <= 100_000.0) {
-        return Err(format!(
-            "--rate {} Hz: must be within 900..=100000 (the band-pass reaches 450 Hz)",
-            a.rate
-        )
-        .into());
-    }
+    EMG_RATE.flag("rate", a.rate)?;
     if !(a.ridge >= 0.0 && a.ridge.is_finite()) {
         return Err(format!("--ridge {}: must be finite and >= 0", a.ridge).into());
     }

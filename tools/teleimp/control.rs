@@ -144,9 +144,7 @@ pub fn swap(
     config: Option<PathBuf>,
     tolerance: f64,
 ) -> Result<(), Error> {
-    if !(tolerance > 0.0 && tolerance < 1.0) {
-        return Err("--tolerance must be within 0..1".into());
-    }
+    teleimp_config::Range::open(0.0, 1.0, "").flag("tolerance", tolerance)?;
     let absolute = |p: PathBuf, what: &str| -> Result<String, Error> {
         let p = std::fs::canonicalize(&p).map_err(|e| format!("--{what} {}: {e}", p.display()))?;
         Ok(p.display().to_string())
@@ -219,9 +217,8 @@ fn bridge_counters(prefix: &str) -> Result<(String, FriBridgeCounters), Error> {
 /// `teleimp engage` / `teleimp disengage`: asks the graph's fri-bridge to ramp, then
 /// follows its heartbeat until the engagement is there (or says why it is not moving).
 pub fn engage(prefix: &str, engage: bool, ramp_s: Option<f64>) -> Result<(), Error> {
-    let (lo, hi) = teleimp_bridge::ENGAGE_RAMP_S;
-    if let Some(r) = ramp_s.filter(|r| !(r.is_finite() && (lo..=hi).contains(r))) {
-        return Err(format!("--ramp-s must be within {lo}..={hi} s (got {r})").into());
+    if let Some(reason) = ramp_s.and_then(|r| teleimp_bridge::ENGAGE_RAMP_S.refusal(r)) {
+        return Err(format!("--ramp-s {reason}").into());
     }
     let what = if engage { "engage" } else { "disengage" };
     let (_, before) = bridge_counters(prefix)?;
@@ -238,7 +235,7 @@ pub fn engage(prefix: &str, engage: bool, ramp_s: Option<f64>) -> Result<(), Err
     println!("teleimp {what}: {}", text(&resp.message));
     let goal = if engage { 1000 } else { 0 };
     let t0 = Instant::now();
-    let limit = Duration::from_secs_f64(ramp_s.unwrap_or(hi) + 5.0);
+    let limit = Duration::from_secs_f64(ramp_s.unwrap_or(teleimp_bridge::ENGAGE_RAMP_S.hi) + 5.0);
     let mut shown = u64::MAX;
     loop {
         std::thread::sleep(Duration::from_millis(100));

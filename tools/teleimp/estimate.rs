@@ -40,13 +40,7 @@ pub struct EstimateArgs {
 }
 
 pub fn run(a: EstimateArgs) -> Result<(), Box<dyn std::error::Error>> {
-    if !(a.rate > 900.0 && a.rate <= 100_000.0) {
-        return Err(format!(
-            "--rate {} Hz: must be within 900..=100000 (the band-pass reaches 450 Hz)",
-            a.rate
-        )
-        .into());
-    }
+    crate::calibrate::EMG_RATE.flag("rate", a.rate)?;
     let simulated = || teleimp_sim::operator::true_estimator_model(a.operator_seed, a.rate);
     let m = EstimatorModel::choose(a.calibration.as_deref(), a.rate, simulated)?;
     let (model, envelope_config, which) = (m.model, m.envelope, m.which);

@@ -319,9 +319,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Cmd::Calibrate(a) => calibrate::run(a),
         Cmd::Estimate(a) => estimate::run(a),
         Cmd::Latency(args) => {
-            if !(args.seconds > 0.0 && args.seconds <= 3600.0) {
-                return Err("--seconds must be within 0..=3600".into());
-            }
+            teleimp_config::Range::above(0.0, 3600.0, "s").flag("seconds", args.seconds)?;
             latency::latency(&cli.prefix, &args)
         }
         Cmd::Model(args) => model::model(args),

@@ -26,7 +26,7 @@ use ipc_types::{
 };
 use nalgebra::{Isometry3, Matrix6, Vector3};
 use serde::Deserialize;
-use teleimp_config::{Invalid, JointStiffness, Peer, Spd6, Validate};
+use teleimp_config::{Invalid, JointStiffness, Peer, Range, Spd6, Validate};
 use teleimp_control::baseline::cartesian_stiffness_torque;
 use teleimp_control::stiffness::spd_6x6;
 use teleimp_control::switch::{blend, SoftSwitch, SwitchParams};
@@ -228,12 +228,7 @@ impl Validate for Config {
                 "must leave time to answer within the 1 ms cycle (at most 900)",
             ));
         }
-        if !(0.0..0.5).contains(&self.position_margin_rad) {
-            return Err(Invalid::new(
-                "position_margin_rad",
-                "must be within 0..0.5 rad",
-            ));
-        }
+        Range::below(0.0, 0.5, "rad").check("position_margin_rad", self.position_margin_rad)?;
         if let Some(i) = (0..6).find(|&i| {
             let max = if i < 3 {
                 limits::CART_STIFFNESS_LIN
@@ -247,13 +242,9 @@ impl Validate for Config {
                 "out of the robot's range",
             ));
         }
-        let damping_ok = |v: &f64| (0.0..=limits::DAMPING).contains(v);
-        if !self.joint_damping.iter().all(damping_ok) {
-            return Err(Invalid::new("joint_damping", "ratios must be within 0..=1"));
-        }
-        if !self.cart_damping.iter().all(damping_ok) {
-            return Err(Invalid::new("cart_damping", "ratios must be within 0..=1"));
-        }
+        let damping = Range::closed(0.0, limits::DAMPING, "");
+        damping.check_each("joint_damping", &self.joint_damping)?;
+        damping.check_each("cart_damping", &self.cart_damping)?;
         if self.controller == Controller::Cartesian && self.control_mode != Mode::JointImpedance {
             return Err(Invalid::new(
                 "controller",
@@ -261,24 +252,14 @@ impl Validate for Config {
                  \"joint-impedance\", or --control-mode joint-impedance)",
             ));
         }
-        if !(self.engage_ramp_s.is_finite()
-            && (ENGAGE_RAMP_S.0..=ENGAGE_RAMP_S.1).contains(&self.engage_ramp_s))
-        {
-            return Err(Invalid::new(
-                "engage_ramp_s",
-                format!(
-                    "must be within {}..={} s (got {})",
-                    ENGAGE_RAMP_S.0, ENGAGE_RAMP_S.1, self.engage_ramp_s
-                ),
-            ));
-        }
+        ENGAGE_RAMP_S.check("engage_ramp_s", self.engage_ramp_s)?;
         self.switch.validate().map_err(|e| e.within("switch"))?;
         self.cartesian.validate().map_err(|e| e.within("cartesian"))
     }
 }
 
 /// The ramps `teleimp engage` / `disengage` may ask for, s.
-pub const ENGAGE_RAMP_S: (f64, f64) = (0.1, 60.0);
+pub const ENGAGE_RAMP_S: Range = Range::closed(0.1, 60.0, "s");
 
 impl Validate for SwitchConfig {
     fn validate(&self) -> Result<(), Invalid> {
@@ -289,24 +270,16 @@ impl Validate for SwitchConfig {
         if !positive(self.f_c) {
             return Err(Invalid::new("f_c", "must be a force > 0 N"));
         }
-        if !(0.0..1.0).contains(&self.hysteresis) {
-            return Err(Invalid::new("hysteresis", "must be within 0..1"));
-        }
-        if !(positive(self.cutoff_hz) && self.cutoff_hz < 500.0) {
-            return Err(Invalid::new(
-                "cutoff_hz",
-                "must be within 0..500 Hz (below Nyquist at 1 kHz)",
-            ));
-        }
+        Range::below(0.0, 1.0, "").check("hysteresis", self.hysteresis)?;
+        // Below Nyquist at 1 kHz.
+        Range::open(0.0, 500.0, "Hz").check("cutoff_hz", self.cutoff_hz)?;
         Ok(())
     }
 }
 
 impl Validate for CartesianConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        if !(self.damping_ratio.is_finite() && (0.0..=2.0).contains(&self.damping_ratio)) {
-            return Err(Invalid::new("damping_ratio", "must be within 0..=2"));
-        }
+        Range::closed(0.0, 2.0, "").check("damping_ratio", self.damping_ratio)?;
         self.payload
             .payload()
             .map(|_| ())
@@ -450,7 +423,7 @@ impl Remote {
     /// Ramp to engaged or disengaged over `ramp_s` (None: the configured engage_ramp_s).
     pub fn request_engagement(&mut self, engage: bool, ramp_s: Option<f64>) {
         let ramp = ramp_s
-            .filter(|r| r.is_finite() && (ENGAGE_RAMP_S.0..=ENGAGE_RAMP_S.1).contains(r))
+            .filter(|&r| ENGAGE_RAMP_S.contains(r))
             .unwrap_or(self.cfg.engage_ramp_s);
         self.engagement.request(engage, ramp);
     }

@@ -9,15 +9,19 @@
 //! unread.
 //!
 //! Values that are checked the same wherever they appear are types ([`Spd6`],
-//! [`JointStiffness`]): checked when read, never again.
+//! [`JointStiffness`]): checked when read, never again. A bound on a number is a [`Range`]
+//! with its unit ([`RATIO`] for 0..=1): its check and its message come from the same
+//! bounds.
 //!
 //! Not for where files live or which process reads which: the processes and the CLI decide.
 //! Depends on serde and toml only, so the pure crates can validate their own parameters.
 
 mod peer;
+mod range;
 mod types;
 
 pub use peer::{Peer, PeerError};
+pub use range::{Range, RATIO};
 pub use types::{JointStiffness, OutOfRange, Spd6, SpdError};
 
 use serde::de::DeserializeOwned;

@@ -11,6 +11,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
+use teleimp_config::Range;
 use teleimp_dsp::Biquad;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -266,8 +267,8 @@ impl ReferenceConfig {
         {
             return Err(("reference", "rotation_rpy and offset must be finite".into()));
         }
-        if !(self.scale > 0.0 && self.scale <= 10.0) {
-            return Err(("reference.scale", "must be within 0..=10".into()));
+        if let Some(reason) = Range::above(0.0, 10.0, "").refusal(self.scale) {
+            return Err(("reference.scale", reason));
         }
         if !(self.rate_hz > 0.0 && self.cutoff_hz > 0.0 && self.cutoff_hz < self.rate_hz / 2.0) {
             return Err((
@@ -275,17 +276,13 @@ impl ReferenceConfig {
                 "need 0 < cutoff_hz < rate_hz / 2".into(),
             ));
         }
-        if !(self.hold_after_ms >= 1000.0 / self.rate_hz && self.hold_after_ms <= 60_000.0) {
-            return Err((
-                "reference.hold_after_ms",
-                "must be within one mocap period (1000 / rate_hz) and 60000 ms".into(),
-            ));
+        // From one mocap period.
+        let hold_after = Range::closed(1000.0 / self.rate_hz, 60_000.0, "ms");
+        if let Some(reason) = hold_after.refusal(self.hold_after_ms) {
+            return Err(("reference.hold_after_ms", reason));
         }
-        if !(0.0..=10_000.0).contains(&self.hold_brake_ms) {
-            return Err((
-                "reference.hold_brake_ms",
-                "must be within 0..=10000 ms".into(),
-            ));
+        if let Some(reason) = Range::closed(0.0, 10_000.0, "ms").refusal(self.hold_brake_ms) {
+            return Err(("reference.hold_brake_ms", reason));
         }
         let [r, p, y] = self.rotation_rpy;
         Ok(Registration {

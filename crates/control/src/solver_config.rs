@@ -3,7 +3,7 @@
 //! [`CmsCdsParams`] for a model.
 
 use serde::Deserialize;
-use teleimp_config::{Invalid, JointStiffness, Spd6, Validate};
+use teleimp_config::{Invalid, JointStiffness, Range, Spd6, Validate};
 use teleimp_robot_model::PayloadConfig;
 
 use crate::cms_cds::CmsCdsParams;
@@ -19,10 +19,7 @@ fn common(payload: &PayloadConfig, reference: &ReferenceConfig, dt: f64) -> Resu
     reference
         .registration()
         .map_err(|(key, reason)| Invalid::new(key, reason))?;
-    if !(dt > 0.0 && dt <= 0.01) {
-        return Err(Invalid::new("dt", "must be within 0..=0.01 s"));
-    }
-    Ok(())
+    Range::above(0.0, 0.01, "s").check("dt", dt)
 }
 
 /// The minimum-effort solver's configuration (configs/solvers/min_effort.toml).
@@ -64,9 +61,7 @@ impl Validate for MinEffortConfig {
         if !(self.alpha >= 0.0 && self.alpha.is_finite()) {
             return Err(Invalid::new("alpha", "must be >= 0"));
         }
-        if !(self.speed_fraction > 0.0 && self.speed_fraction <= 1.0) {
-            return Err(Invalid::new("speed_fraction", "must be within 0..=1"));
-        }
+        Range::above(0.0, 1.0, "").check("speed_fraction", self.speed_fraction)?;
         common(&self.payload, &self.reference, self.dt)
     }
 }
@@ -158,20 +153,11 @@ impl Validate for CmsCdsConfig {
             let reason = format!("need 0 < k_min < k_max <= {k_limit} Nm/rad");
             return Err(Invalid::new("k_min", reason));
         }
-        if !(self.stiffness_hold_after_ms >= 1.0 && self.stiffness_hold_after_ms <= 60_000.0) {
-            return Err(Invalid::new(
-                "stiffness_hold_after_ms",
-                "must be within 1..=60000 ms",
-            ));
-        }
-        for (key, v) in [
-            ("hold_blend_s", self.hold_blend_s),
-            ("resume_blend_s", self.resume_blend_s),
-        ] {
-            if !(0.001..=10.0).contains(&v) {
-                return Err(Invalid::new(key, "must be within 0.001..=10 s"));
-            }
-        }
+        Range::closed(1.0, 60_000.0, "ms")
+            .check("stiffness_hold_after_ms", self.stiffness_hold_after_ms)?;
+        let blend = Range::closed(0.001, 10.0, "s");
+        blend.check("hold_blend_s", self.hold_blend_s)?;
+        blend.check("resume_blend_s", self.resume_blend_s)?;
         common(&self.payload, &self.reference, self.dt)
     }
 }

@@ -4,6 +4,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, Vector3};
 use serde::Serialize;
+use teleimp_config::Range;
 use teleimp_control::cms_cds::null_vector;
 use teleimp_control::V7;
 use teleimp_robot_model::{
@@ -127,48 +128,45 @@ impl Choices {
                 why: why.into(),
             })
         };
-        if !(0.0..=10.0).contains(&self.payload_kg) {
-            return bad("payload_kg", "must be within 0..=10 kg");
-        }
-        if !(self.swivel_rad.is_finite() && self.swivel_rad.abs() <= 3.0) {
-            return bad("swivel_rad", "must be within -3..=3 rad");
-        }
-        if !(self.alpha > 0.0 && self.alpha <= 1e4) {
-            return bad("alpha", "must be within 0..=1e4");
-        }
-        if !(self.f_0 >= 0.0 && self.f_0 < 100.0 && self.f_c > 0.0 && self.f_c < 100.0) {
-            return bad("f_0, f_c", "must be within 0..100 N (f_c > 0)");
-        }
-        if !(self.seconds >= 2.0 && self.seconds <= 120.0) {
-            return bad("seconds", "must be within 2..=120 s");
-        }
+        let within = |key: &str, v: f64, range: Range| match range.refusal(v) {
+            Some(why) => bad(key, &why),
+            None => Ok(()),
+        };
+        within(
+            "payload_kg",
+            self.payload_kg,
+            Range::closed(0.0, 10.0, "kg"),
+        )?;
+        within(
+            "swivel_rad",
+            self.swivel_rad,
+            Range::closed(-3.0, 3.0, "rad"),
+        )?;
+        within("alpha", self.alpha, Range::above(0.0, 1e4, ""))?;
+        within("f_0", self.f_0, Range::below(0.0, 100.0, "N"))?;
+        within("f_c", self.f_c, Range::open(0.0, 100.0, "N"))?;
+        within("seconds", self.seconds, Range::closed(2.0, 120.0, "s"))?;
+        let (a_move, a_pause) = (Range::above(0.05, 10.0, "s"), Range::closed(0.0, 10.0, "s"));
+        within("approach_s", self.approach_s, a_move)?;
+        within("settle_s", self.settle_s, a_pause)?;
+        within("press_duration_s", self.press_duration_s, a_move)?;
+        let clearance = Range::below(0.0, 0.05, "m");
+        within("approach_clearance_m", self.approach_clearance_m, clearance)?;
+        within("press_past_bottom_m", self.press_past_bottom_m, clearance)?;
+        within(
+            "joint_damping",
+            self.joint_damping,
+            Range::closed(0.1, 1.0, ""),
+        )?;
         if !(self.min_effort_on_s >= 0.0 && self.min_effort_on_s < self.press_start_s) {
             return bad("min_effort_on_s", "must be >= 0 and before press_start_s");
         }
         let moves = [self.approach_s, self.settle_s, self.press_duration_s];
-        if !(moves.iter().all(|v| (0.0..=10.0).contains(v))
-            && self.approach_s > 0.05
-            && self.press_duration_s > 0.05)
-        {
-            return bad(
-                "approach_s, settle_s, press_duration_s",
-                "must be within 0..=10 s (the moves > 0.05 s)",
-            );
-        }
         if self.press_start_s + moves.iter().sum::<f64>() > self.seconds - 1.0 {
             return bad(
                 "press_start_s",
                 "the press must end at least 1 s before the run does",
             );
-        }
-        if !(0.0..0.05).contains(&self.approach_clearance_m) {
-            return bad("approach_clearance_m", "must be within 0..0.05 m");
-        }
-        if !(0.0..0.05).contains(&self.press_past_bottom_m) {
-            return bad("press_past_bottom_m", "must be within 0..0.05 m");
-        }
-        if !(0.1..=1.0).contains(&self.joint_damping) {
-            return bad("joint_damping", "must be within 0.1..=1");
         }
         if teleimp_control::stiffness::spd_6x6(&core::array::from_fn(|i| self.k_h[i / 6][i % 6]))
             .is_none()

@@ -5,7 +5,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use serde::Deserialize;
-use teleimp_config::{Invalid, Validate};
+use teleimp_config::{Invalid, Range, Validate};
 use teleimp_fri::robot::QualityThresholds;
 use teleimp_robot_model::PayloadConfig;
 
@@ -64,9 +64,7 @@ impl Default for RobotSimConfig {
 
 impl Validate for RobotSimConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        if !(self.period_s >= 0.0005 && self.period_s <= 0.1) {
-            return Err(Invalid::new("period_s", "must be within 0.0005..=0.1 s"));
-        }
+        Range::closed(0.0005, 0.1, "s").check("period_s", self.period_s)?;
         let limits = teleimp_fri::limits::within_position;
         if let Some(i) = (0..7).find(|&i| !limits(i, self.initial_q[i])) {
             return Err(Invalid::new(
@@ -75,9 +73,7 @@ impl Validate for RobotSimConfig {
             ));
         }
         self.quality.validate().map_err(|e| e.within("quality"))?;
-        if !(1..=64).contains(&self.substeps) {
-            return Err(Invalid::new("substeps", "must be within 1..=64"));
-        }
+        Range::closed(1.0, 64.0, "").check("substeps", f64::from(self.substeps))?;
         self.payload
             .payload()
             .map_err(|e| Invalid::new("payload", e.to_string()))?;
@@ -161,12 +157,12 @@ mod tests {
                 "krl.joint_stiffness",
             ),
             (
-                "[krl]\ncart_damping = [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n",
-                "krl",
+                "[krl]\ncart_damping = [0.5, 2.0, 0.0, 0.0, 0.0, 0.0]\n",
+                "krl.cart_damping[1]",
             ),
             (
                 "[krl]\ncart_stiffness = [1e4, 0.0, 0.0, 0.0, 0.0, 0.0]\n",
-                "krl.cart_stiffness",
+                "krl.cart_stiffness[0]",
             ),
             ("[netft]\naddress = \"192.168.1.2\"\n", "netft.address"),
             ("[netft]\naddress = \"0.0.0.0\"\n", "netft.address"),
@@ -177,7 +173,7 @@ mod tests {
             ("[netft]\nnoise_force = -1.0\n", "netft.noise_force"),
             (
                 "[netft]\nbias_torque = [0.0, 1e9, 0.0]\n",
-                "netft.bias_torque",
+                "netft.bias_torque[1]",
             ),
             ("[netft]\nport = 70000\n", "netft.port"),
             (

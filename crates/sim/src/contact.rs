@@ -12,7 +12,7 @@ use core::ops::AddAssign;
 
 use nalgebra::{Isometry3, Point3, Vector3, Vector6};
 use serde::Deserialize;
-use teleimp_config::{Invalid, Validate};
+use teleimp_config::{Invalid, Range, Validate};
 
 use crate::robot::Environment;
 
@@ -56,28 +56,16 @@ impl Validate for Scenario {
         if !h.position.iter().all(|v| v.is_finite()) {
             return bad("hole.position", "must be finite");
         }
-        if !(h.radius > 0.0 && h.radius < 0.5) {
-            return bad("hole.radius", "must be within 0..0.5 m");
-        }
-        if !(h.clearance >= 0.0 && h.clearance < h.radius) {
-            return bad("hole.clearance", "must be within 0..radius");
-        }
-        if !(h.depth > 0.0 && h.depth < 1.0) {
-            return bad("hole.depth", "must be within 0..1 m");
-        }
-        if !(self.peg.length > 0.0 && self.peg.length < 1.0) {
-            return bad("peg.length", "must be within 0..1 m");
-        }
+        Range::open(0.0, 0.5, "m").check("hole.radius", h.radius)?;
+        Range::below(0.0, h.radius, "m (the radius)").check("hole.clearance", h.clearance)?;
+        Range::open(0.0, 1.0, "m").check("hole.depth", h.depth)?;
+        Range::open(0.0, 1.0, "m").check("peg.length", self.peg.length)?;
         let c = &self.contact;
-        if !(c.stiffness > 0.0 && c.stiffness <= 1e6) {
-            return bad("contact.stiffness", "must be within 0..1e6 N/m");
-        }
+        Range::above(0.0, 1e6, "N/m").check("contact.stiffness", c.stiffness)?;
         if !(c.damping >= 0.0 && c.damping.is_finite()) {
             return bad("contact.damping", "must be >= 0");
         }
-        if !(c.friction >= 0.0 && c.friction <= 2.0) {
-            return bad("contact.friction", "must be within 0..2");
-        }
+        Range::closed(0.0, 2.0, "").check("contact.friction", c.friction)?;
         if !(c.slip_speed > 0.0 && c.slip_speed.is_finite()) {
             return bad("contact.slip_speed", "must be > 0");
         }

@@ -16,7 +16,7 @@ use std::net::{IpAddr, Ipv4Addr};
 
 use nalgebra::{Isometry3, Vector6};
 use serde::Deserialize;
-use teleimp_config::{Invalid, Peer, Validate};
+use teleimp_config::{Invalid, Peer, Range, Validate};
 use teleimp_netft::Scale;
 
 use crate::operator::Rng;
@@ -72,27 +72,13 @@ impl Validate for FtSensorConfig {
                 "must be a loopback address (127.0.0.1 or ::1)",
             ));
         }
-        let per_unit = 1.0..=Scale::MAX_COUNTS_PER_UNIT;
-        if !per_unit.contains(&self.counts_per_force) {
-            return Err(Invalid::new("counts_per_force", "must be within 1..=1e9"));
-        }
-        if !per_unit.contains(&self.counts_per_torque) {
-            return Err(Invalid::new("counts_per_torque", "must be within 1..=1e9"));
-        }
-        let within = |v: &[f64; 3], max: f64| v.iter().all(|b| b.is_finite() && b.abs() <= max);
-        if !within(&self.bias_force, 1000.0) {
-            return Err(Invalid::new("bias_force", "must be within -1000..=1000 N"));
-        }
-        if !within(&self.bias_torque, 100.0) {
-            return Err(Invalid::new("bias_torque", "must be within -100..=100 Nm"));
-        }
-        if !(0.0..=10.0).contains(&self.noise_force) {
-            return Err(Invalid::new("noise_force", "must be within 0..=10 N"));
-        }
-        if !(0.0..=1.0).contains(&self.noise_torque) {
-            return Err(Invalid::new("noise_torque", "must be within 0..=1 Nm"));
-        }
-        Ok(())
+        let per_unit = Range::closed(1.0, Scale::MAX_COUNTS_PER_UNIT, "counts");
+        per_unit.check("counts_per_force", self.counts_per_force)?;
+        per_unit.check("counts_per_torque", self.counts_per_torque)?;
+        Range::closed(-1000.0, 1000.0, "N").check_each("bias_force", &self.bias_force)?;
+        Range::closed(-100.0, 100.0, "Nm").check_each("bias_torque", &self.bias_torque)?;
+        Range::closed(0.0, 10.0, "N").check("noise_force", self.noise_force)?;
+        Range::closed(0.0, 1.0, "Nm").check("noise_torque", self.noise_torque)
     }
 }
 

@@ -23,7 +23,7 @@ use nalgebra::{
     Isometry3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3, Vector6,
 };
 use serde::Deserialize;
-use teleimp_config::{Invalid, JointStiffness, Validate};
+use teleimp_config::{Invalid, JointStiffness, Range, Validate};
 use teleimp_fri::robot::{required_flags, Answer, QualityThresholds, RobotSession, Transition};
 use teleimp_fri::{flags, Command, ControlMode, Measurement, Quality, State};
 
@@ -59,23 +59,10 @@ impl Default for KrlDefaults {
 
 impl Validate for KrlDefaults {
     fn validate(&self) -> Result<(), Invalid> {
-        let damping = 0.0..=ranges::DAMPING;
-        if !self
-            .joint_damping
-            .iter()
-            .chain(&self.cart_damping)
-            .all(|v| damping.contains(v))
-        {
-            return Err(Invalid::new("", "damping ratios must be within 0..=1"));
-        }
-        if !self
-            .cart_stiffness
-            .iter()
-            .all(|v| (0.0..=5000.0).contains(v))
-        {
-            return Err(Invalid::new("cart_stiffness", "must be within 0..=5000"));
-        }
-        Ok(())
+        let damping = Range::closed(0.0, ranges::DAMPING, "");
+        damping.check_each("joint_damping", &self.joint_damping)?;
+        damping.check_each("cart_damping", &self.cart_damping)?;
+        Range::closed(0.0, 5000.0, "").check_each("cart_stiffness", &self.cart_stiffness)
     }
 }
 
@@ -101,18 +88,8 @@ pub struct DrivesOff {
 impl Validate for DrivesConfig {
     fn validate(&self) -> Result<(), Invalid> {
         for (i, p) in self.off.iter().enumerate() {
-            if !(p.at_s.is_finite() && (0.0..=86_400.0).contains(&p.at_s)) {
-                return Err(Invalid::new(
-                    format!("off[{i}].at_s"),
-                    format!("must be within 0..=86400 s (got {})", p.at_s),
-                ));
-            }
-            if !(p.for_s.is_finite() && p.for_s > 0.0 && p.for_s <= 3600.0) {
-                return Err(Invalid::new(
-                    format!("off[{i}].for_s"),
-                    format!("must be within 0 (excluded)..=3600 s (got {})", p.for_s),
-                ));
-            }
+            Range::closed(0.0, 86_400.0, "s").check(format!("off[{i}].at_s"), p.at_s)?;
+            Range::above(0.0, 3600.0, "s").check(format!("off[{i}].for_s"), p.for_s)?;
         }
         Ok(())
     }

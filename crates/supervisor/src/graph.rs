@@ -6,7 +6,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
-use teleimp_config::{self as config, ConfigError};
+use teleimp_config::{self as config, ConfigError, Range};
 
 pub use crate::policy::RestartPolicy;
 
@@ -305,44 +305,27 @@ fn check(
         }
     }
     let s = &file.graph;
-    if !(s.startup_timeout_s > 0.0 && s.startup_timeout_s <= 600.0) {
-        return Err(bad(
-            "graph.startup_timeout_s".into(),
-            "must be within 0..=600 s".into(),
-        ));
-    }
-    if !(s.stop_timeout_s > 0.0 && s.stop_timeout_s <= 600.0) {
-        return Err(bad(
-            "graph.stop_timeout_s".into(),
-            "must be within 0..=600 s".into(),
-        ));
-    }
-    if !(s.stall_factor >= 1.5 && s.stall_factor <= 600.0) {
-        return Err(bad(
-            "graph.stall_factor".into(),
-            "must be within 1.5..=600 heartbeat periods".into(),
-        ));
-    }
-    if !(1..=60_000).contains(&s.backoff_initial_ms) {
-        return Err(bad(
-            "graph.backoff_initial_ms".into(),
-            "must be within 1..=60000 ms".into(),
-        ));
-    }
-    if !(s.backoff_initial_ms..=600_000).contains(&s.backoff_max_ms) {
-        return Err(bad(
-            "graph.backoff_max_ms".into(),
-            "must be within backoff_initial_ms..=600000 ms".into(),
-        ));
-    }
-    for (key, v) in [
-        ("graph.stable_after_s", s.stable_after_s),
-        ("graph.swap_timeout_s", s.swap_timeout_s),
-    ] {
-        if !(v > 0.0 && v <= 3600.0) {
-            return Err(bad(key.into(), "must be within 0..=3600 s".into()));
-        }
-    }
+    let within = |key: &str, v: f64, range: Range| {
+        range
+            .check(format!("graph.{key}"), v)
+            .map_err(|e| e.at(&origin))
+    };
+    let (minutes_10, hour) = (
+        Range::above(0.0, 600.0, "s"),
+        Range::above(0.0, 3600.0, "s"),
+    );
+    within("startup_timeout_s", s.startup_timeout_s, minutes_10)?;
+    within("stop_timeout_s", s.stop_timeout_s, minutes_10)?;
+    let periods = Range::closed(1.5, 600.0, "heartbeat periods");
+    within("stall_factor", s.stall_factor, periods)?;
+    let initial = s.backoff_initial_ms as f64;
+    let ms = Range::closed(1.0, 60_000.0, "ms");
+    within("backoff_initial_ms", initial, ms)?;
+    // From backoff_initial_ms.
+    let max = Range::closed(initial, 600_000.0, "ms");
+    within("backoff_max_ms", s.backoff_max_ms as f64, max)?;
+    within("stable_after_s", s.stable_after_s, hour)?;
+    within("swap_timeout_s", s.swap_timeout_s, hour)?;
     if file.process.is_empty() {
         return Err(bad("process".into(), "the graph has no [[process]]".into()));
     }

@@ -22,12 +22,10 @@ fn w_name(w: Weight) -> &'static str {
 }
 
 pub fn run(a: &SensitivityArgs) -> Result<(), Box<dyn std::error::Error>> {
-    if !(10..=1000).contains(&a.starts) || !(10..=1000).contains(&a.k_h) {
-        return Err("--starts and --k-h must be within 10..=1000".into());
-    }
-    if !(5..=1000).contains(&a.operators) {
-        return Err("--operators must be within 5..=1000".into());
-    }
+    let count = |min: f64| teleimp_config::Range::closed(min, 1000.0, "");
+    count(10.0).flag("starts", a.starts as f64)?;
+    count(10.0).flag("k-h", a.k_h as f64)?;
+    count(5.0).flag("operators", a.operators as f64)?;
     let c = a.choices.choices()?;
     prepare(&a.out)?;
     let combos = WEIGHTS.len() * PAYLOADS.len();
