@@ -3,11 +3,12 @@
 //! again, its constructors after validation cannot fail, and each refusal is written here
 //! once. The loader names the file, the line and the key of a refusal.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// A 6x6 stiffness as rows (N/m, Nm/rad and the couplings): finite, symmetric to 1e-6 of
 /// its largest entry (at least 1e-6) and positive definite (its Cholesky factor exists).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+/// Written as its rows.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(try_from = "[[f64; 6]; 6]")]
 pub struct Spd6([[f64; 6]; 6]);
 

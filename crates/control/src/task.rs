@@ -7,7 +7,19 @@
 //! Jacobian J_t (m x 7) and null-space basis N (7 x (7 - m)): with [`Task::Full`] they give
 //! the same steps as those (a test), which is their check. The realised stiffness stays the
 //! full 6x6 (J K_c^-1 J^T)^-1 of the flange: the robot's joints do not know the task.
-//! Dynamic matrices, since m varies; these run in the experiments, not on the live loop.
+//!
+//! Dynamic matrices, and not folded into the fixed-size solvers with a const-generic task
+//! dimension M, for two reasons. The sizes that follow from M (N has 7 - M columns, J_y
+//! 8 - M) cannot be written from M on stable Rust (generic_const_exprs), so each would be
+//! a const parameter of its own tied to M by an assertion, and nalgebra's SVD and symmetric
+//! eigen-decomposition at generic sizes need their dimension arithmetic (DimMin, DimSub)
+//! proven in every signature. And the paper's task (M = 6) has closed forms the general
+//! one lacks, which the live loop relies on: the null vector as a generalised cross
+//! product whose sign is kept continuous, the 2-column normal equations, CDS frozen near
+//! singularities, damped least squares for min-effort. So the fixed-size solvers stay what
+//! the robot runs (allocation-free), and this module is their generalisation, checked
+//! against them (Task::Full gives their steps to 1e-9) and run only by the experiments
+//! (`teleimp experiment relaxed`), where an allocation per step costs nothing.
 
 use nalgebra::{DMatrix, DVector, Isometry3, SymmetricEigen, Vector3};
 use teleimp_robot_model::{

@@ -158,11 +158,7 @@ impl LockStep {
         };
         cfg.switch.f_0 = c.f_0;
         cfg.switch.f_c = c.f_c;
-        cfg.cartesian.default_k_h =
-            teleimp_config::Spd6::new(c.k_h).map_err(|e| Error::Choice {
-                key: "k_h".into(),
-                why: e.to_string(),
-            })?;
+        cfg.cartesian.default_k_h = c.k_h;
         cfg.cartesian.payload = PayloadConfig {
             mass: p.mass,
             com: p.com.into(),

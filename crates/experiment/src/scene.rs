@@ -4,7 +4,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, Vector3};
 use serde::Serialize;
-use teleimp_config::Range;
+use teleimp_config::{Range, Spd6};
 use teleimp_control::cms_cds::null_vector;
 use teleimp_control::V7;
 use teleimp_robot_model::{
@@ -60,8 +60,8 @@ pub struct Choices {
     /// Posture A: rad of self-motion (flange held) from robot-sim's start posture (the
     /// peg's tip 5 cm above the hole).
     pub swivel_rad: f64,
-    /// K_h of experiment 1, rows (fixed, full, SPD).
-    pub k_h: [[f64; 6]; 6],
+    /// K_h of experiment 1 (fixed, full).
+    pub k_h: Spd6,
     /// The soft switch (eq. 17): below f_0 exactly q_e, above f_0 + f_c exactly q_c, N.
     pub f_0: f64,
     pub f_c: f64,
@@ -168,11 +168,6 @@ impl Choices {
                 "the press must end at least 1 s before the run does",
             );
         }
-        if teleimp_control::stiffness::spd_6x6(&core::array::from_fn(|i| self.k_h[i / 6][i % 6]))
-            .is_none()
-        {
-            return bad("k_h", "is not symmetric positive definite");
-        }
         Ok(())
     }
 
@@ -201,7 +196,7 @@ impl Choices {
     }
 
     pub fn k_h(&self) -> Matrix6<f64> {
-        Matrix6::from_fn(|r, c| self.k_h[r][c])
+        Matrix6::from_fn(|r, c| self.k_h.rows()[r][c])
     }
 }
 
@@ -216,18 +211,19 @@ pub fn norm_weights(norm: Norm) -> teleimp_control::stiffness::Vect {
 /// K_h of experiment 1 (CHOICE, full and SPD as the paper's): translational block
 /// R diag(900, 500, 1400) N/m R^T with R of roll 0.3, pitch -0.4, yaw 0.7 rad; rotational
 /// block 20 I Nm/rad (the paper's rotational stiffness); no coupling.
-pub fn k_h_fixed() -> [[f64; 6]; 6] {
+pub fn k_h_fixed() -> Spd6 {
     let r = Rotation3::from_euler_angles(0.3, -0.4, 0.7);
     let t = r.matrix()
         * Matrix3::from_diagonal(&Vector3::new(900.0, 500.0, 1400.0))
         * r.matrix().transpose();
-    core::array::from_fn(|i| {
+    let rows = core::array::from_fn(|i| {
         core::array::from_fn(|j| match (i < 3, j < 3) {
             (true, true) => t[(i, j)],
             (false, false) if i == j => 20.0,
             _ => 0.0,
         })
-    })
+    });
+    Spd6::new(rows).expect("R diag(900, 500, 1400) R^T and 20 I are positive definite")
 }
 
 /// The peg-in-hole scenario robot-sim ships (configs/scenarios/peg_in_hole.toml).
