@@ -16,7 +16,6 @@ mod metadata;
 mod taps;
 mod writer;
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -152,12 +151,7 @@ impl Node for Recorder {
     fn close(&mut self) -> Result<(), Error> {
         let mut last = Batch::default();
         self.taps.drain(&mut last).unwrap_or(0);
-        let mut closing = BTreeMap::new();
-        for t in &self.taps.list {
-            closing.insert(format!("{} seq_gaps", t.topic), t.seq.missing.to_string());
-            closing.insert(format!("{} received", t.topic), t.received.to_string());
-        }
-        self.closed = Some(self.writer.close(last, closing)?);
+        self.closed = Some(self.writer.close(last, self.taps.closing())?);
         Ok(())
     }
 

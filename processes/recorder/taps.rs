@@ -88,6 +88,16 @@ impl Taps {
         Ok(n)
     }
 
+    /// The closing record's table: each topic's seq gaps and samples received.
+    pub fn closing(&self) -> BTreeMap<String, String> {
+        let mut closing = BTreeMap::new();
+        for t in &self.list {
+            closing.insert(format!("{} seq_gaps", t.topic), t.seq.missing.to_string());
+            closing.insert(format!("{} received", t.topic), t.received.to_string());
+        }
+        closing
+    }
+
     /// Samples missing from the publishers' sequences so far.
     pub fn gaps(&self) -> u64 {
         self.list.iter().map(|t| t.seq.missing).sum()

@@ -21,7 +21,7 @@ mod range;
 mod types;
 
 pub use peer::{Peer, PeerError};
-pub use range::{Range, RATIO};
+pub use range::{FlagError, Range, RATIO};
 pub use types::{JointStiffness, OutOfRange, Spd6, SpdError};
 
 use serde::de::DeserializeOwned;

@@ -79,9 +79,12 @@ impl Range {
     }
 
     /// `v` as the value of the command-line flag `--name` ("--speed must be within ...").
-    pub fn flag(&self, name: &str, v: f64) -> Result<(), String> {
+    pub fn flag(&self, name: &str, v: f64) -> Result<(), FlagError> {
         match self.refusal(v) {
-            Some(reason) => Err(format!("--{name} {reason}")),
+            Some(reason) => Err(FlagError {
+                flag: name.into(),
+                reason,
+            }),
             None => Ok(()),
         }
     }
@@ -94,6 +97,22 @@ impl Range {
             .try_for_each(|(i, &v)| self.check(format!("{key}[{i}]"), v))
     }
 }
+
+/// A command-line flag's value outside its [`Range`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FlagError {
+    /// Without its dashes.
+    pub flag: String,
+    pub reason: String,
+}
+
+impl fmt::Display for FlagError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "--{} {}", self.flag, self.reason)
+    }
+}
+
+impl std::error::Error for FlagError {}
 
 /// `0..=10 kg`, `0..0.5 rad`, `0 (excluded)..=0.01 s`.
 impl fmt::Display for Range {
@@ -147,7 +166,10 @@ mod tests {
         assert_eq!(e.reason, "must be within 0..=1 (got 1.2)");
         assert!(RATIO.check("xi", f64::NAN).is_err());
         assert_eq!(
-            Range::above(0.0, 1e6, "").flag("speed", 0.0).unwrap_err(),
+            Range::above(0.0, 1e6, "")
+                .flag("speed", 0.0)
+                .unwrap_err()
+                .to_string(),
             "--speed must be within 0 (excluded)..=1000000 (got 0)"
         );
     }
