@@ -560,30 +560,41 @@ fn the_operator_site_reaches_the_robot_site_and_a_cut_link_is_held_and_resumed()
         resume < normal,
         "resume step {resume} rad, normal {normal} rad"
     );
-    let k_step = |t0: u64, t1: u64| {
-        cmd.windows(2)
-            .filter(|w| w[0].header.stamp_ns > t0 && w[1].header.stamp_ns < t1)
-            .map(|w| step(&w[1].stiffness, &w[0].stiffness))
-            .fold(0.0, f64::max)
-    };
-    let k_resume = k_step(first_after - 5_000_000, first_after + 2_000_000_000);
     let k_held = cmd
         .iter()
         .filter(|c| c.header.stamp_ns > hold_start + 20_000_000 && c.header.stamp_ns < first_after)
         .flat_map(|c| c.stiffness)
         .fold(0.0, f64::max);
     // Blended back over resume_blend_s (0.5 s) from the hold's stiffness: a smoothstep
-    // changes at most 1.5 x K_held / 500 Nm/rad a tick (plus what the estimates change);
-    // a step would be thousands.
-    let k_bound = 1.5 * k_held / 500.0 + 3.0;
+    // changes at most 1.5 K_held / 0.5 s, so between two commands at most that times the
+    // time between the CMS-CDS targets they carry (a tick, or two after a late one; 0.2 ms
+    // more for the target's publication after its computation), plus 3 Nm/rad for what the
+    // estimates change. A step would be thousands.
+    let (t0, t1) = (first_after - 5_000_000, first_after + 2_000_000_000);
+    let (mut k_resume, mut k_over) = (0.0f64, f64::NEG_INFINITY);
+    for w in cmd
+        .windows(2)
+        .filter(|w| w[0].header.stamp_ns > t0 && w[1].header.stamp_ns < t1)
+    {
+        let dt_s = w[1]
+            .inputs
+            .cms_cds_stamp_ns
+            .saturating_sub(w[0].inputs.cms_cds_stamp_ns) as f64
+            * 1e-9;
+        let bound = 1.5 * k_held * (dt_s + 0.2e-3) / 0.5 + 3.0;
+        let k = step(&w[1].stiffness, &w[0].stiffness);
+        k_resume = k_resume.max(k);
+        k_over = k_over.max(k - bound);
+    }
     println!(
-        "largest K_c step resuming: {k_resume:.2} Nm/rad (held at {k_held:.0}, a blend's \
-         bound {k_bound:.1})"
+        "largest K_c step resuming: {k_resume:.2} Nm/rad (held at {k_held:.0}; closest to \
+         its blend's bound: {:.2} Nm/rad under it)",
+        -k_over
     );
     assert!(k_held > 500.0, "not held stiff: {k_held} Nm/rad");
     assert!(
-        k_resume < k_bound,
-        "K_c stepped {k_resume} Nm/rad on resume"
+        k_over < 0.0,
+        "K_c stepped {k_resume} Nm/rad on resume, {k_over} over its bound"
     );
 
     // The robot never left command mode.
