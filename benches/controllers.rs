@@ -1,11 +1,13 @@
 //! One step of each controller on the shipped LWR model (the per-tick cost of the solver
-//! processes): min-effort (target 10 us) and CMS-CDS (target 30 us), plus the soft switch.
+//! processes): min-effort (target 10 us), CMS-CDS (target 30 us) and the per-joint law
+//! (target 20 us), plus the soft switch.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use std::hint::black_box;
 use teleimp_control::cms_cds::{cms_cds_step, CmsCdsParams, CmsCdsState, Desired};
 use teleimp_control::min_effort::{min_effort_step, MinEffortParams};
+use teleimp_control::per_joint::{per_joint_step, PerJointParams, PerJointState};
 use teleimp_control::switch::{SoftSwitch, SwitchParams};
 use teleimp_control::{At, V7};
 use teleimp_robot_model::{forward_kinematics, frame_pose, lwr4plus, LwrData};
@@ -47,6 +49,20 @@ fn bench(c: &mut Criterion) {
                     xi: 1.0,
                 },
                 &p,
+            )
+        })
+    });
+    let pj = PerJointParams::default();
+    let start = state.joint_stiffness();
+    let pj_state = PerJointState::engage(&model, &mut d, &q, &k_h, &start, &pj).unwrap();
+    c.bench_function("per-joint step", |b| {
+        b.iter(|| {
+            let mut s = pj_state;
+            per_joint_step(
+                At::new(&model, &mut d, black_box(&q), &x_d, 0.001),
+                &mut s,
+                &k_h,
+                &pj,
             )
         })
     });

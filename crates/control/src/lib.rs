@@ -4,6 +4,8 @@
 //! - [`cms_cds`]: the common-mode and configuration-dependent stiffness controller
 //!   (eq. 6-15) and its CMS-only variant;
 //! - [`switch`]: the priority-based soft switch between them (eq. 16-17);
+//! - [`per_joint`]: beyond the paper, K_c = diag(k_1..k_7) fitted to K_h every step, the
+//!   null space descending the fitted error (eq. P1-P3 of docs/PER_JOINT.md);
 //! - [`baseline`]: the original Tele-Impedance Cartesian stiffness law;
 //! - [`stiffness`]: vect(), the stiffness error norm and the SEI (eq. 18);
 //! - [`reference`]: the operator's wrist pose mapped to the desired flange pose, held
@@ -26,6 +28,7 @@ pub mod cms_cds;
 pub mod hold;
 pub mod limits;
 pub mod min_effort;
+pub mod per_joint;
 pub mod reference;
 pub mod shell;
 pub mod solver_config;
@@ -62,6 +65,17 @@ impl<'a> At<'a> {
             x_d,
             dt,
         }
+    }
+
+    /// Forward kinematics at q (into data): the flange's Jacobian and pose.
+    pub fn flange(&mut self) -> (teleimp_robot_model::Jacobian<7>, nalgebra::Isometry3<f64>) {
+        use teleimp_robot_model::{forward_kinematics, frame_jacobian, frame_pose};
+        forward_kinematics(self.model, self.data, self.q);
+        let tip = self.model.tip;
+        (
+            frame_jacobian(self.model, self.data, tip),
+            frame_pose(self.model, self.data, tip),
+        )
     }
 }
 

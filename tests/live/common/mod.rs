@@ -538,9 +538,9 @@ pub fn fri_loop_exclusive() -> std::sync::MutexGuard<'static, ()> {
 /// and no more drops than the misses explain (a drop needs more than the default
 /// `ok_max_misses`, 5, of 100 cycles; crates/fri QualityThresholds). A test about what
 /// the commands do asserts this instead of no drop at all: on the shared 2-core CI machine
-/// a VM stall dropped the robot once in a suite run (engage_live, stop 33), which is the
-/// host's timing, measured by `teleimp latency`, not the behaviour under test. Returns the
-/// drops, which the caller prints.
+/// a VM stall dropped the robot once in a suite run (engage_live, a CI run of 1337 s),
+/// which is the host's timing, measured by `teleimp latency`, not the behaviour under
+/// test. Returns the drops, which the caller prints.
 pub fn assert_drops_only_from_timing(robot: &ipc_types::RobotSimCounters) -> u64 {
     assert_eq!((robot.limit_stops, robot.sim_faults), (0, 0), "{robot:?}");
     let misses = robot.late + robot.missing;
