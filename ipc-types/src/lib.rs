@@ -858,6 +858,9 @@ heartbeat_counters! {
         /// estimator/stiffness sample came for `hold_after_ms`; how many such holds began.
         stiffness_holding,
         stiffness_holds,
+        /// cms-cds-solver's per-joint variant: ||K_h - K_real||_F / ||K_h||_F of the last
+        /// step, in thousandths (0 for the other variants and min-effort-solver).
+        realised_error_permille,
     }
 
     /// The recorder's counters (`teleimp record`).

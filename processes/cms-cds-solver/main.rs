@@ -8,7 +8,8 @@
 //! unless the solvers run) is the solvers' shared node, teleimp_nodes::solver (processes/common), around
 //! `teleimp_control::shell`; the solver is `teleimp_control::solvers::CmsCdsSolver`.
 //! K_s is computed once, when the solvers begin to run (eq. 6). `variant = "cms-only"`
-//! fits k_cms by least squares without null-space motion. k_dot is fitted to the share of
+//! fits k_cms by least squares without null-space motion; `variant = "per-joint"` fits
+//! every joint's stiffness (teleimp_control::per_joint, docs/PER_JOINT.md). k_dot is fitted to the share of
 //! q_c's self-motion the robot executes, read from the newest robot/command (fri-bridge
 //! publishes it before the robot/state that wakes this solver): in free motion, where
 //! min-effort's q_e is sent, k_cms tracks K_h at the posture the robot is in.

@@ -34,6 +34,11 @@ impl SeqSpan {
 }
 
 fn write_graph(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
+    write_graph_with(dir, port, "")
+}
+
+/// The graph, cms-cds-solver with `cms_args` (a TOML array's entries).
+fn write_graph_with(dir: &std::path::Path, port: u16, cms_args: &str) -> std::path::PathBuf {
     let text = format!(
         r#"
 [graph]
@@ -48,6 +53,7 @@ binary = "{}"
 [[process]]
 name = "cms-cds-solver"
 binary = "{}"
+args = [{cms_args}]
 [[process]]
 name = "robot-sim"
 binary = "{ROBOT_SIM}"
@@ -380,4 +386,93 @@ fn the_cartesian_baseline_holds_the_robot_over_the_additional_torque() {
     );
     drop((commands, states, ctx));
     g.down();
+}
+
+/// cms-cds-solver's per-joint variant (configs/solvers/cms_cds_per_joint.toml) on the live
+/// loop: the robot stays in command mode, every joint gets its own stiffness within the
+/// bounds, fri-bridge sends the seven the solver gives, and the solver's heartbeat carries
+/// the realised error that `teleimp status` shows.
+#[test]
+fn the_per_joint_variant_sends_seven_stiffnesses_and_the_robot_stays_in_command_mode() {
+    let _exclusive = fri_loop_exclusive();
+    let prefix = unique_prefix("perjoint");
+    let tmp = TempDir::new(&prefix);
+    let port = free_udp_port();
+    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs/solvers/cms_cds_per_joint.toml");
+    let cms_args = format!("\"--config\", \"{}\"", config.display());
+    let mut sup = Supervisor::start(&write_graph_with(&tmp.0, port, &cms_args), &prefix);
+    let mut obs = Observer::new(&prefix);
+    obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
+        h.counters_as::<ipc_types::RobotSimCounters>().fri_state == fri_state::COMMAND
+    });
+    let ctx =
+        Context::without_signal_handler(&format!("test-perjoint-{}", std::process::id()), &prefix)
+            .unwrap();
+    let commands: Subscriber<JointCommand> = ctx.subscriber(&ROBOT_COMMAND).unwrap();
+    let cms: Subscriber<JointTarget> = ctx.subscriber(&SOLVER_CMS_CDS).unwrap();
+    let mut targets = std::collections::HashMap::new();
+    let (mut checked, mut matches, mut in_bounds, mut n) = (0u64, 0u64, true, 0u64);
+    let mut spread = 0.0f64;
+    let mut previous: Option<ipc_types::Header> = None;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(20));
+        cms.receive_all(|t| {
+            let k = t.joint_stiffness;
+            in_bounds &= k.iter().all(|k| (10.0..=5000.0).contains(k));
+            let (lo, hi) = k
+                .iter()
+                .fold((f64::MAX, 0.0f64), |(l, h), k| (l.min(*k), h.max(*k)));
+            spread = spread.max(hi / lo);
+            targets.insert(t.header.origin_ns, k);
+            n += 1;
+        })
+        .unwrap();
+        // Command n carries the K_c of the target whose origin is command n-1's
+        // measurement (the bridge's default previous-tick targets).
+        commands
+            .receive_all(|c| {
+                if let Some(p) = previous.filter(|p| p.seq + 1 == c.header.seq) {
+                    if let Some(k) = targets.get(&p.origin_ns) {
+                        checked += 1;
+                        matches += (*k == c.stiffness) as u64;
+                    }
+                }
+                previous = Some(c.header);
+            })
+            .unwrap();
+    }
+    let sim = obs
+        .fresh("robot-sim")
+        .counters_as::<ipc_types::RobotSimCounters>();
+    let solver = obs
+        .fresh("cms-cds-solver")
+        .counters_as::<ipc_types::SolverCounters>();
+    println!(
+        "{n} per-joint targets, largest ratio of two joints' stiffness {spread:.1}; K_c \
+         carried by {matches} of {checked} commands checked; realised error {} permille; \
+         robot-sim {sim:?}",
+        solver.realised_error_permille
+    );
+    assert!(n > 1000, "{n} targets");
+    assert!(in_bounds, "a joint stiffness outside 10..=5000 Nm/rad");
+    assert!(
+        checked > 500 && matches as f64 > 0.9 * checked as f64,
+        "K_c not sent: {matches} of {checked}"
+    );
+    assert!(
+        (1..1000).contains(&solver.realised_error_permille),
+        "realised error {} permille",
+        solver.realised_error_permille
+    );
+    assert_eq!(sim.fri_state, fri_state::COMMAND);
+    assert_drops_only_from_timing(&sim);
+    drop((commands, cms, ctx, obs));
+    assert!(teleimp(&prefix, &["down"]).status.success());
+    assert!(sup
+        .guard
+        .stop(Duration::from_secs(10))
+        .is_some_and(|s| s.success()));
+    sup.wait_for_line("domain released", Duration::from_secs(5));
 }

@@ -39,6 +39,8 @@ pub struct Step {
     pub k_cms: f64,
     pub joint_stiffness: [f64; 7],
     pub stiffness_error: f64,
+    /// ||K_h - K_real||_F / ||K_h||_F (the per-joint variant; 0 where not computed).
+    pub relative_error: f64,
     /// A step with part of the controller frozen (near a singularity).
     pub frozen: bool,
 }

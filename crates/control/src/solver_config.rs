@@ -84,6 +84,8 @@ impl MinEffortConfig {
 pub enum Variant {
     CmsCds,
     CmsOnly,
+    /// Beyond the paper: every joint its own stiffness ([`crate::per_joint`]).
+    PerJoint,
 }
 
 /// The CMS-CDS solver's configuration (configs/solvers/cms_cds.toml).
@@ -171,6 +173,17 @@ impl CmsCdsConfig {
     /// The safe stiffness held while estimates stop.
     pub fn hold_stiffness(&self) -> M6 {
         crate::stiffness::matrix(&self.hold_k_h)
+    }
+
+    /// The per-joint variant's parameters: its bounds are k_min and k_max, the rest the
+    /// law's documented choices (docs/PER_JOINT.md).
+    pub fn per_joint_params(&self) -> crate::per_joint::PerJointParams {
+        crate::per_joint::PerJointParams {
+            k_p: self.k_p,
+            k_min: self.k_min,
+            k_max: self.k_max,
+            ..Default::default()
+        }
     }
 
     /// The step's parameters.

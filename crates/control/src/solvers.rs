@@ -10,6 +10,7 @@ use teleimp_robot_model::{LwrData, LwrModel};
 use crate::cms_cds::{cms_cds_step, cms_only_step, CmsCdsParams, CmsCdsState, Desired};
 use crate::hold::KhHold;
 use crate::min_effort::{min_effort_step, MinEffortParams};
+use crate::per_joint::{per_joint_step, PerJointParams, PerJointState};
 use crate::shell::{At, Solver, Step};
 use crate::solver_config::{CmsCdsConfig, MinEffortConfig, Variant};
 use crate::stiffness::spd_6x6;
@@ -66,6 +67,7 @@ pub struct CmsCdsSolver {
     pub variant: Variant,
     pub task: Task,
     pub params: CmsCdsParams,
+    pub per_joint: PerJointParams,
     /// The share of q_c in the command the step starts from (eq. 17's xi as executed).
     q_c_share: f64,
     k_h: M6,
@@ -75,6 +77,8 @@ pub struct CmsCdsSolver {
     hold: KhHold,
     hold_joint_stiffness: [f64; 7],
     state: Option<CmsCdsState>,
+    /// The per-joint variant's k, once engaged.
+    per_joint_state: Option<PerJointState>,
 }
 
 impl CmsCdsSolver {
@@ -85,6 +89,7 @@ impl CmsCdsSolver {
             variant: cfg.variant,
             task: Task::Full,
             params: cfg.params(),
+            per_joint: cfg.per_joint_params(),
             // Until a command says otherwise, q_c commands alone (eq. 15 as printed).
             q_c_share: 1.0,
             k_h: start,
@@ -98,6 +103,7 @@ impl CmsCdsSolver {
             ),
             hold_joint_stiffness: cfg.hold_joint_stiffness.get(),
             state: None,
+            per_joint_state: None,
         }
     }
 
@@ -130,17 +136,45 @@ impl CmsCdsSolver {
 }
 
 impl Solver for CmsCdsSolver {
-    /// K_s is computed once, when the solvers begin to run (eq. 6).
+    /// K_s is computed once, when the solvers begin to run (eq. 6). The per-joint
+    /// variant's fit starts from that K_c = k_cms K_s.
     fn engage(&mut self, model: &LwrModel, data: &mut LwrData, q: &V7) -> bool {
         self.state = CmsCdsState::engage(model, data, q, &self.k_h, &self.params);
+        self.per_joint_state = match (self.variant, &self.state) {
+            (Variant::PerJoint, Some(st)) => {
+                let start = st.joint_stiffness();
+                PerJointState::engage(model, data, q, &self.k_h, &start, &self.per_joint)
+            }
+            _ => None,
+        };
         self.state.is_some()
+            && (self.variant != Variant::PerJoint || self.per_joint_state.is_some())
     }
 
     fn disengage(&mut self) {
-        self.state = None;
+        (self.state, self.per_joint_state) = (None, None);
     }
 
     fn step(&mut self, at: At<'_>) -> Option<Step> {
+        let w = self.hold.safe_share();
+        let hold = |k: [f64; 7], hold: &[f64; 7]| -> [f64; 7] {
+            core::array::from_fn(|i| (1.0 - w) * k[i] + w * hold[i])
+        };
+        if self.variant == Variant::PerJoint {
+            // The whole flange pose: the per-joint law has no reduced task.
+            let st = self.per_joint_state.as_mut()?;
+            let step = per_joint_step(at, st, &self.k_h, &self.per_joint)?;
+            return Some(Step {
+                q: step.q,
+                qdot: step.qdot,
+                cost: step.stiffness_error,
+                k_cms: step.k.mean(),
+                joint_stiffness: hold(step.k.into(), &self.hold_joint_stiffness),
+                stiffness_error: step.stiffness_error,
+                relative_error: step.relative_error,
+                frozen: step.frozen,
+            });
+        }
         let (st, p) = (self.state.as_mut()?, &self.params);
         let desired = Desired {
             k_h: &self.k_h,
@@ -151,18 +185,17 @@ impl Solver for CmsCdsSolver {
             (Variant::CmsOnly, _) => cms_only_step(at, st, &self.k_h, p),
             (Variant::CmsCds, Task::Full) => cms_cds_step(at, st, &desired, p),
             (Variant::CmsCds, task) => cms_cds_task_step(at, st, task, &desired, p),
+            // Stepped above.
+            (Variant::PerJoint, _) => None,
         }?;
-        let w = self.hold.safe_share();
-        let k_c: [f64; 7] = st.joint_stiffness().into();
         Some(Step {
             q: step.q,
             qdot: step.qdot,
             cost: step.stiffness_error,
             k_cms: step.k_cms,
-            joint_stiffness: core::array::from_fn(|i| {
-                (1.0 - w) * k_c[i] + w * self.hold_joint_stiffness[i]
-            }),
+            joint_stiffness: hold(st.joint_stiffness().into(), &self.hold_joint_stiffness),
             stiffness_error: step.stiffness_error,
+            relative_error: 0.0,
             frozen: step.frozen,
         })
     }

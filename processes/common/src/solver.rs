@@ -191,6 +191,7 @@ impl<I: Inputs> Node for SolverNode<I> {
             }
         };
         let step = &target.step;
+        self.counters.realised_error_permille = (step.relative_error * 1000.0).round() as u64;
         let mut t = JointTarget {
             q: target.q.into(),
             qdot: target.qdot.into(),
