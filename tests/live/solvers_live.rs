@@ -33,6 +33,28 @@ impl SeqSpan {
     }
 }
 
+/// Command n carries the K_c of the target whose origin is command n-1's measurement (the
+/// bridge's default `targets = "previous-tick"`): the commands this reader can check (it
+/// has both commands and that target) and those that carry it.
+#[derive(Default)]
+struct Carried {
+    previous: Option<ipc_types::Header>,
+    checked: u64,
+    matches: u64,
+}
+
+impl Carried {
+    fn add(&mut self, c: &JointCommand, targets: &std::collections::HashMap<u64, [f64; 7]>) {
+        if let Some(p) = self.previous.filter(|p| p.seq + 1 == c.header.seq) {
+            if let Some(k) = targets.get(&p.origin_ns) {
+                self.checked += 1;
+                self.matches += (*k == c.stiffness) as u64;
+            }
+        }
+        self.previous = Some(c.header);
+    }
+}
+
 fn write_graph(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
     write_graph_with(dir, port, "")
 }
@@ -95,11 +117,10 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     let mut missed = 0u64;
     let mut costs = vec![];
     let mut last_cms: Option<JointTarget> = None;
-    let (mut stiffness_checked, mut stiffness_matches) = (0u64, 0u64);
+    let mut carried = Carried::default();
     let mut cms_targets = std::collections::HashMap::new();
     let mut cms_steps = vec![];
     let mut commanded = std::collections::HashMap::new();
-    let mut previous: Option<ipc_types::Header> = None;
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(3) {
         std::thread::sleep(Duration::from_millis(20));
@@ -118,19 +139,9 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
             last_cms = Some(*t);
         })
         .unwrap();
-        // The bridge answers each measurement with the targets computed from the previous
-        // one (its default `targets = "previous-tick"`): command n carries the K_c of the
-        // target whose origin is command n-1's measurement. Checked where this reader has
-        // both commands and that target.
         commands
             .receive_all(|c| {
-                if let Some(p) = previous.filter(|p| p.seq + 1 == c.header.seq) {
-                    if let Some(k) = cms_targets.get(&p.origin_ns) {
-                        stiffness_checked += 1;
-                        stiffness_matches += (*k == c.stiffness) as u64;
-                    }
-                }
-                previous = Some(c.header);
+                carried.add(c, &cms_targets);
                 commanded.insert(c.header.origin_ns, (c.q, c.q_c_share, c.xi));
             })
             .unwrap();
@@ -164,14 +175,15 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
     println!(
         "{ticks} ticks traced ({} of them received here), {missed} with a solver late; \
          C_g {:.5} -> {:.5}; k_cms {:.1}, at most {:.2} % off the CMS fit over {} steps \
-         in free motion; K_c carried by {stiffness_matches} of {stiffness_checked} commands \
-         checked",
+         in free motion; K_c carried by {} of {} commands checked",
         trace_seqs.received,
         costs.first().unwrap(),
         costs.last().unwrap(),
         last_cms.unwrap().k_cms,
         100.0 * worst,
-        off_fit.len()
+        off_fit.len(),
+        carried.matches,
+        carried.checked
     );
     // A trace per tick the robot was answered: compared with robot-sim's own count over
     // about the same 3 s (heartbeats at 10 Hz blur the ends), not with the wall clock.
@@ -210,9 +222,12 @@ fn solvers_run_every_tick_and_the_bridge_blends_them() {
         100.0 * worst,
         off_fit.len()
     );
+    let Carried {
+        checked, matches, ..
+    } = carried;
     assert!(
-        stiffness_checked > 500 && stiffness_matches as f64 > 0.9 * stiffness_checked as f64,
-        "K_c not sent: {stiffness_matches} of {stiffness_checked}"
+        checked > 500 && matches as f64 > 0.9 * checked as f64,
+        "K_c not sent: {matches} of {checked}"
     );
     assert_eq!(
         sim.counters_as::<ipc_types::RobotSimCounters>().fri_state,
@@ -412,9 +427,8 @@ fn the_per_joint_variant_sends_seven_stiffnesses_and_the_robot_stays_in_command_
     let commands: Subscriber<JointCommand> = ctx.subscriber(&ROBOT_COMMAND).unwrap();
     let cms: Subscriber<JointTarget> = ctx.subscriber(&SOLVER_CMS_CDS).unwrap();
     let mut targets = std::collections::HashMap::new();
-    let (mut checked, mut matches, mut in_bounds, mut n) = (0u64, 0u64, true, 0u64);
+    let (mut carried, mut in_bounds, mut n) = (Carried::default(), true, 0u64);
     let mut spread = 0.0f64;
-    let mut previous: Option<ipc_types::Header> = None;
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(3) {
         std::thread::sleep(Duration::from_millis(20));
@@ -429,20 +443,11 @@ fn the_per_joint_variant_sends_seven_stiffnesses_and_the_robot_stays_in_command_
             n += 1;
         })
         .unwrap();
-        // Command n carries the K_c of the target whose origin is command n-1's
-        // measurement (the bridge's default previous-tick targets).
-        commands
-            .receive_all(|c| {
-                if let Some(p) = previous.filter(|p| p.seq + 1 == c.header.seq) {
-                    if let Some(k) = targets.get(&p.origin_ns) {
-                        checked += 1;
-                        matches += (*k == c.stiffness) as u64;
-                    }
-                }
-                previous = Some(c.header);
-            })
-            .unwrap();
+        commands.receive_all(|c| carried.add(c, &targets)).unwrap();
     }
+    let Carried {
+        checked, matches, ..
+    } = carried;
     let sim = obs
         .fresh("robot-sim")
         .counters_as::<ipc_types::RobotSimCounters>();
