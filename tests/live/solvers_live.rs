@@ -409,18 +409,13 @@ fn the_cartesian_baseline_holds_the_robot_over_the_additional_torque() {
 /// the realised error that `teleimp status` shows.
 #[test]
 fn the_per_joint_variant_sends_seven_stiffnesses_and_the_robot_stays_in_command_mode() {
-    let _exclusive = fri_loop_exclusive();
-    let prefix = unique_prefix("perjoint");
-    let tmp = TempDir::new(&prefix);
-    let port = free_udp_port();
     let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("configs/solvers/cms_cds_per_joint.toml");
     let cms_args = format!("\"--config\", \"{}\"", config.display());
-    let mut sup = Supervisor::start(&write_graph_with(&tmp.0, port, &cms_args), &prefix);
-    let mut obs = Observer::new(&prefix);
-    obs.wait_for("robot-sim", Duration::from_secs(15), |h| {
-        h.counters_as::<ipc_types::RobotSimCounters>().fri_state == fri_state::COMMAND
+    let (mut g, _) = SimGraph::start_graph("perjoint", |dir, port| {
+        write_graph_with(dir, port, &cms_args)
     });
+    let prefix = g.prefix.clone();
     let ctx =
         Context::without_signal_handler(&format!("test-perjoint-{}", std::process::id()), &prefix)
             .unwrap();
@@ -448,10 +443,12 @@ fn the_per_joint_variant_sends_seven_stiffnesses_and_the_robot_stays_in_command_
     let Carried {
         checked, matches, ..
     } = carried;
-    let sim = obs
+    let sim = g
+        .obs()
         .fresh("robot-sim")
         .counters_as::<ipc_types::RobotSimCounters>();
-    let solver = obs
+    let solver = g
+        .obs()
         .fresh("cms-cds-solver")
         .counters_as::<ipc_types::SolverCounters>();
     println!(
@@ -473,11 +470,13 @@ fn the_per_joint_variant_sends_seven_stiffnesses_and_the_robot_stays_in_command_
     );
     assert_eq!(sim.fri_state, fri_state::COMMAND);
     assert_drops_only_from_timing(&sim);
-    drop((commands, cms, ctx, obs));
+    drop((commands, cms, ctx, g.obs.take()));
     assert!(teleimp(&prefix, &["down"]).status.success());
-    assert!(sup
+    assert!(g
+        .sup
         .guard
         .stop(Duration::from_secs(10))
         .is_some_and(|s| s.success()));
-    sup.wait_for_line("domain released", Duration::from_secs(5));
+    g.sup
+        .wait_for_line("domain released", Duration::from_secs(5));
 }
